@@ -1,0 +1,1 @@
+"""Analysis: metrics of results, closed-form error solutions, singularity prediction."""

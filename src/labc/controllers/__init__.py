@@ -1,0 +1,21 @@
+"""Controllers: the LABC law for tracking and positioning (:mod:`labc.controllers.labc`)."""
+
+from labc.controllers.labc import (
+    GAIN_NAMES,
+    Gains,
+    LabcOutput,
+    SacrificedVariable,
+    labc_control,
+    sacrificed_variable,
+    second_input,
+)
+
+__all__ = [
+    "GAIN_NAMES",
+    "Gains",
+    "LabcOutput",
+    "SacrificedVariable",
+    "labc_control",
+    "sacrificed_variable",
+    "second_input",
+]

@@ -1,0 +1,119 @@
+"""Pieces shared by the simulators: reference sampling, output signals, metadata."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import platform
+import subprocess
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labc.controllers import Gains
+from labc.references import Reference
+
+
+class ClosedLoop:
+    """A scenario's references and gains, ready for the controller at any times.
+
+    Parameters
+    ----------
+    references : tuple
+        ``(xi1_ref, xi2_ref or None, xi3_ref)`` as from :meth:`labc.scenario.Scenario.references`.
+    gains : Gains
+        Controller gains.
+    """
+
+    def __init__(self, references: tuple[Reference, Reference | None, Reference], gains: Gains) -> None:
+        self.ref1, self.ref2, self.ref3 = references
+        self.gains = gains
+
+    def reference_derivatives(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Derivatives 0..4 of xi1_ref and xi3_ref at ``t`` (each shape ``(5,) + shape(t)``)."""
+        return self.ref1.derivatives(t, 4), self.ref3.derivatives(t, 4)
+
+    def xi2_reference(self, t: np.ndarray, r1: np.ndarray, r3: np.ndarray) -> np.ndarray:
+        """xi2_ref at ``t``: the given one, or xi3_ref'' / xi1_ref'' (NaN where xi1_ref'' = 0)."""
+        if self.ref2 is not None:
+            return self.ref2(t) * np.ones_like(np.asarray(t, dtype=float))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = r3[2] / r1[2]
+        return np.where(r1[2] != 0, ratio, np.nan)
+
+
+def output_signals(
+    loop: ClosedLoop,
+    t: np.ndarray,
+    states: np.ndarray,
+    *,
+    u1: np.ndarray,
+    u2: np.ndarray,
+    D: np.ndarray,
+    N: np.ndarray,
+    xi2_ez: np.ndarray,
+    r1: np.ndarray,
+    r3: np.ndarray,
+) -> dict[str, np.ndarray]:
+    """Assemble the columns of :data:`labc.simulate.result.COLUMNS` from states and controls."""
+    xi2_ref = loop.xi2_reference(t, r1, r3)
+    return {
+        "t": t,
+        "xi1": states[:, 0],
+        "xi2": states[:, 1],
+        "xi3": states[:, 2],
+        "xi1_dot": states[:, 3],
+        "xi2_dot": states[:, 4],
+        "xi3_dot": states[:, 5],
+        "xi1_ref": r1[0] * np.ones_like(t),
+        "xi2_ref": xi2_ref,
+        "xi3_ref": r3[0] * np.ones_like(t),
+        "xi2_ez": xi2_ez,
+        "D": D,
+        "N": N,
+        "u1": u1,
+        "u2": u2,
+        "e1": r1[0] - states[:, 0],
+        "e2": xi2_ref - states[:, 1],
+        "e3": r3[0] - states[:, 2],
+    }
+
+
+def package_version() -> str:
+    """Installed version of labc."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("labc")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+@lru_cache(maxsize=1)
+def git_revision() -> str | None:
+    """Git commit of the source tree labc runs from, when it runs from a checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5, check=False
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    rev = out.stdout.strip()
+    return rev if out.returncode == 0 and len(rev) == 40 else None
+
+
+def run_metadata(simulator: dict[str, Any]) -> dict[str, Any]:
+    """Metadata for a result: versions, revision, time of the run, simulator settings."""
+    import scipy
+
+    return {
+        "labc_version": package_version(),
+        "git_revision": git_revision(),
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "simulator": simulator,
+    }

@@ -1,0 +1,118 @@
+"""Continuous-time closed loop: the plant and the LABC law integrated by ``solve_ivp``."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from labc.analysis.metrics import summary_metrics
+from labc.controllers import labc_control
+from labc.errors import SimulationError
+from labc.plants import chained_form_rhs
+from labc.scenario import Scenario
+from labc.simulate.common import ClosedLoop, output_signals, run_metadata
+from labc.simulate.result import Result, Singularity
+from labc.simulate.singularity import locate_d_crossing
+
+DEFAULT_OUTPUT_STEP = 0.01
+
+
+def output_grid(duration: float, step: float) -> np.ndarray:
+    """Evenly spaced output times from 0 to ``duration`` inclusive, about ``step`` apart."""
+    n = max(1, int(round(duration / step)))
+    return np.linspace(0.0, duration, n + 1)
+
+
+def simulate_continuous(scenario: Scenario) -> Result:
+    """Integrate the continuous closed loop of a scenario.
+
+    The run stops (status ``"singular"``) when ``|xi2_ez|`` reaches
+    ``simulation.max_xi2_ez``: xi2_ez = N/D has a pole at a zero crossing of D where N does
+    not vanish, and u2 grows like 1/D^3 before D reaches zero, so waiting for D = 0 would
+    leave the integrator stalled. D -> 0 with N/D -> 0 (convergence) keeps xi2_ez bounded
+    and is not reported. The crossing time itself is then located on the xi1 subsystem
+    (:func:`labc.simulate.singularity.locate_d_crossing`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario; its ``simulation`` settings choose method and tolerances.
+
+    Returns
+    -------
+    Result
+    """
+    sim = scenario.simulation
+    loop = ClosedLoop(scenario.references(), scenario.gains)
+    gains = scenario.gains
+    y0 = np.array(scenario.initial_state, dtype=float)
+    limit = sim.max_xi2_ez
+
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        r1, r3 = loop.reference_derivatives(t)
+        out = labc_control(y, r1, r3, gains)
+        return chained_form_rhs(y, out.u1, out.u2)
+
+    def blow_up(t: float, y: np.ndarray) -> float:
+        # |N| - limit |D| turns positive when |xi2_ez| = |N/D| passes the limit.
+        r1, r3 = loop.reference_derivatives(t)
+        e1, e1d = r1[0] - y[0], r1[1] - y[3]
+        e3, e3d = r3[0] - y[2], r3[1] - y[5]
+        D = r1[2] + gains.k11 * e1d + gains.k10 * e1
+        N = r3[2] + gains.k31 * e3d + gains.k30 * e3
+        return float(abs(N) - limit * abs(D))
+
+    blow_up.terminal = True  # type: ignore[attr-defined]
+    blow_up.direction = 1  # type: ignore[attr-defined]
+
+    t_grid = output_grid(scenario.duration, sim.output_step or DEFAULT_OUTPUT_STEP)
+    singularity = None
+    if blow_up(0.0, y0) >= 0:
+        t_out, states = np.array([0.0]), y0[None, :]
+        singularity = _singularity(loop, scenario, 0.0, y0)
+    else:
+        options = {"max_step": sim.max_step} if sim.max_step else {}
+        sol = solve_ivp(rhs, (0.0, scenario.duration), y0, method=sim.method, t_eval=t_grid, rtol=sim.rtol,
+                        atol=sim.atol, events=blow_up, **options)
+        t_out, states = sol.t, sol.y.T
+        if sol.status == 1:
+            t_stop, y_stop = float(sol.t_events[0][0]), sol.y_events[0][0]
+            t_out, states = np.append(t_out, t_stop), np.vstack([states, y_stop])
+            singularity = _singularity(loop, scenario, t_stop, y_stop)
+        elif sol.status == -1:
+            if len(t_out) == 0:
+                raise SimulationError(f"integrator failed at t = 0: {sol.message}; try method = 'Radau'")
+            y_last = states[-1]
+            r1, r3 = loop.reference_derivatives(t_out[-1])
+            z = labc_control(y_last, r1, r3, gains).xi2_ez
+            if not np.isfinite(z) or abs(z) > 1e3:
+                singularity = _singularity(loop, scenario, float(t_out[-1]), y_last)
+            else:
+                raise SimulationError(
+                    f"integrator stopped at t = {t_out[-1]:.4f} s: {sol.message}; "
+                    "try simulation.method = 'Radau' or looser rtol/atol"
+                )
+
+    r1, r3 = loop.reference_derivatives(t_out)
+    law = labc_control(states, r1, r3, gains)
+    signals = output_signals(loop, t_out, states, u1=law.u1, u2=law.u2, D=law.D, N=law.N, xi2_ez=law.xi2_ez,
+                             r1=r1, r3=r3)
+    crossings = [] if singularity is None else [{"time": singularity.time, "N": singularity.N, "singular": True}]
+    result = Result(
+        signals=signals,
+        scenario=scenario.to_dict(),
+        metadata=run_metadata({"kind": "continuous", "method": sim.method, "rtol": sim.rtol, "atol": sim.atol}),
+        status="completed" if singularity is None else "singular",
+        singularity=singularity,
+        d_crossings=crossings,
+    )
+    result.summary = summary_metrics(result)
+    return result
+
+
+def _singularity(loop: ClosedLoop, scenario: Scenario, t: float, y: np.ndarray) -> Singularity:
+    r1, r3 = loop.reference_derivatives(t)
+    law = labc_control(y, r1, r3, loop.gains)
+    crossing = locate_d_crossing(loop, t, float(y[0]), float(y[3]), scenario.duration + 10.0)
+    return Singularity(time=t if crossing is None else crossing, detected_at=t, state=[float(v) for v in y],
+                       D=float(law.D), N=float(law.N))
