@@ -75,7 +75,7 @@ class SimulationSettings:
     sample_time: float | None = None
     derivatives: str = "exact"
     on_singularity: str = "stop"
-    max_xi2_ez: float = 1e6
+    max_xi2_ez: float = 1e4
 
     @property
     def sampled(self) -> bool:
@@ -121,13 +121,14 @@ class Scenario:
     def with_simulation(self, **changes: Any) -> "Scenario":
         """Return a copy with some simulation settings changed (validated)."""
         data = self.to_dict()
-        data["simulation"].update({k: v for k, v in changes.items()})
+        data["simulation"].update(changes)
         data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
         return scenario_from_dict(data, source=self.source)
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario as plain data (every default filled in)."""
-        sim = {k: v for k, v in dataclasses.asdict(self.simulation).items()}
+        # None means "not set"; TOML has no null, so unset keys are left out.
+        sim = {k: v for k, v in dataclasses.asdict(self.simulation).items() if v is not None}
         data: dict[str, Any] = {
             "name": self.name,
             "description": self.description,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+import re
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,11 @@ from labc.scenario import load_scenario
 from labc.simulate import Result, simulate
 
 #: Sample times of the spike-height study (seconds).
-SWEEP_SAMPLE_TIMES: tuple[float, ...] = (0.5, 0.2, 0.1, 0.05, 0.02, 0.01, 0.005)
+SWEEP_SAMPLE_TIMES: tuple[float, ...] = (0.5, 0.3, 0.2, 0.15, 0.1, 0.07, 0.05, 0.03, 0.02, 0.01, 0.005, 0.002)
+#: Half width of the window around the first zero crossing of D in which the spike is measured (s).
+SPIKE_WINDOW = 1.0
+#: A positioning run has converged when max |xi_i| at the end is below this.
+CONVERGED = 1e-3
 
 
 @dataclass
@@ -86,11 +91,7 @@ def reproduce(
     sampled_scenario = load_scenario("paper-positioning-sampled")
     pos_samp = simulate(sampled_scenario)
     _say(progress, f"[4/5] spike height against T0 ({len(sample_times)} sample times x 2 derivative methods)")
-    sweep: dict[str, list[float]] = {"sample_time": [float(v) for v in sample_times], "backward": [], "exact": []}
-    for T0 in sample_times:
-        for mode in ("backward", "exact"):
-            run = simulate(sampled_scenario, sample_time=T0, derivatives=mode)
-            sweep[mode].append(float(np.nanmax(np.abs(run["u2"]))))
+    sweep = _spike_sweep(sampled_scenario, sample_times, first_crossing=pos_samp.d_crossings[0]["time"])
     runs = {"tracking": tracking, "positioning-continuous": pos_cont, "positioning-sampled": pos_samp}
     rep = Reproduction(runs=runs, sweep=sweep)
 
@@ -105,10 +106,32 @@ def reproduce(
     return rep
 
 
+def _spike_sweep(scenario, sample_times: Sequence[float], first_crossing: float) -> dict[str, list]:
+    """Spike height of u2 at the first D crossing, and convergence, for each T0 and derivative method."""
+    sweep: dict[str, list] = {"sample_time": [float(v) for v in sample_times]}
+    for mode in ("backward", "exact"):
+        sweep[mode], sweep[f"{mode}_peak"], sweep[f"{mode}_converged"] = [], [], []
+        for T0 in sample_times:
+            run = simulate(scenario, sample_time=T0, derivatives=mode)
+            near = np.abs(run.t - first_crossing) <= SPIKE_WINDOW
+            u2 = np.abs(run["u2"])
+            final = max(abs(run[name][-1]) for name in ("xi1", "xi2", "xi3"))
+            sweep[mode].append(float(np.nanmax(u2[near])))
+            sweep[f"{mode}_peak"].append(float(np.nanmax(u2)))
+            sweep[f"{mode}_converged"].append(bool(np.isfinite(final) and final < CONVERGED))
+    return sweep
+
+
+def _column_name(label: str) -> str:
+    """A CSV column name from a legend label: '$\\xi_{2,ez}$' -> 'xi_2_ez'."""
+    plain = re.sub(r"[\\${}]", "", label)
+    return re.sub(r"[^0-9A-Za-z]+", "_", plain).strip("_").lower()
+
+
 def _figure(fig_dir: Path, data_dir: Path, stem: str, curves: list[Curve], formats: Sequence[str],
-            **labels) -> list[Path]:
+            x_name: str = "t", **labels) -> list[Path]:
     """Draw one figure and write the CSV of the data behind it (one column per curve)."""
-    header = ["t"] + [c.label.strip("$").replace("\\", "").replace("{", "").replace("}", "") for c in curves]
+    header = [x_name] + [_column_name(c.label) for c in curves]
     np.savetxt(data_dir / f"{stem}.csv", np.column_stack([curves[0].x] + [c.y for c in curves]), delimiter=",",
                header=",".join(header), comments="", fmt="%.17g")
     return line_figure(fig_dir / stem, curves, formats=formats, **labels)
@@ -118,7 +141,7 @@ def _paper_figures(fig_dir: Path, data_dir: Path, trk: Result, pos: Result, form
     t, s = trk.t, trk.signals
     T, p = pos.t, pos.signals
     sim = pos.metadata["simulator"]
-    note = f"sampled controller, T0 = {sim['sample_time']:g} s, {sim['derivatives']}-difference derivatives"
+    note = f"sampled, T0 = {sim['sample_time']:g} s, {sim['derivatives']} differences"
     xl = "time t (s)"
     files: list[Path] = []
     files += _figure(fig_dir, data_dir, "fig01_tracking_xi1",
@@ -156,12 +179,19 @@ def _paper_figures(fig_dir: Path, data_dir: Path, trk: Result, pos: Result, form
 def _singularity_figures(fig_dir: Path, data_dir: Path, cont: Result, sweep: dict[str, list[float]],
                          formats: Sequence[str]) -> list[Path]:
     T0 = np.array(sweep["sample_time"])
+    curves = []
+    for mode, color, style, marker in (("backward", BLUE, "-", "o"), ("exact", ORANGE, "--", "s")):
+        heights = np.array(sweep[mode])
+        diverged = ~np.array(sweep[f"{mode}_converged"])
+        label = "backward differences" if mode == "backward" else "exact derivatives"
+        curves.append(Curve(T0, heights, label, color, style, marker=marker))
+        curves.append(Curve(T0, np.where(diverged, heights, np.nan), f"{mode}: run diverges later", "k", "none",
+                            marker="x" if mode == "exact" else "+"))
     files = _figure(
-        fig_dir, data_dir, "fig11_spike_height_vs_T0",
-        [Curve(T0, np.array(sweep["backward"]), "backward differences", BLUE, "-", marker="o"),
-         Curve(T0, np.array(sweep["exact"]), "exact derivatives", ORANGE, "--", marker="s")],
-        formats, xlabel="sample time $T_0$ (s)", ylabel="peak $|u_2|$", logx=True, logy=True,
-        title="Figure 11 (extra): positioning test, peak $|u_2|$ against $T_0$",
+        fig_dir, data_dir, "fig11_spike_height_vs_T0", curves,
+        formats, x_name="T0", xlabel="sample time $T_0$ (s)", ylabel="spike height, max $|u_2|$",
+        logx=True, logy=True, title="Figure 11 (extra): u2 spike against $T_0$",
+        note="positioning test, first zero crossing of D",
     )
     t = cont.t
     crossing = cont.singularity.time if cont.singularity is not None else float("nan")
@@ -171,8 +201,8 @@ def _singularity_figures(fig_dir: Path, data_dir: Path, cont: Result, sweep: dic
          Curve(t, np.abs(cont["D"]), "$|D| = |\\ddot\\xi_1|$", BLUE, "--"),
          Curve(t, np.abs(cont["N"]), "$|N|$", GREEN, ":")],
         formats, xlabel="time t (s)", ylabel="magnitude", logy=True,
-        title="Figure 12 (extra): positioning test, continuous controller",
-        note=f"D crosses zero at t = {crossing:.4f} s with N != 0: run stopped",
+        title="Figure 12 (extra): continuous positioning test",
+        note=f"D crosses zero at t = {crossing:.4f} s, N != 0: stopped",
     )
     return files
 
@@ -274,6 +304,11 @@ def _claims(trk: Result, cont: Result, samp: Result, sweep: dict[str, list[float
     return claims
 
 
+def _cell(text: str) -> str:
+    """Escape the pipes of abs-value bars so that a Markdown table keeps its columns."""
+    return text.replace("|", "\\|")
+
+
 def _poles(g: Gains, i: int) -> str:
     return ", ".join(f"{z.real:.3f}{z.imag:+.3f}j" for z in g.poles(i))
 
@@ -314,7 +349,7 @@ def _write_report(out: Path, rep: Reproduction) -> Path:
         "|---|---|---|---|",
     ]
     for c in rep.claims:
-        lines.append(f"| {c.test} | {c.paper} | {c.measured} | {c.verdict} |")
+        lines.append("| " + " | ".join(_cell(v) for v in (c.test, c.paper, c.measured, c.verdict)) + " |")
     lines += [
         "",
         "## The singular positioning test",
@@ -330,9 +365,19 @@ def _write_report(out: Path, rep: Reproduction) -> Path:
             "crossings are an artefact of sampling: Figure 11 shows their height against T0.",
             "",
         ]
-    lines += ["| T0 (s) | peak abs(u2), backward differences | peak abs(u2), exact derivatives |", "|---|---|---|"]
-    for T0, b, e in zip(rep.sweep["sample_time"], rep.sweep["backward"], rep.sweep["exact"]):
-        lines.append(f"| {T0:g} | {b:.4g} | {e:.4g} |")
+    sw = rep.sweep
+    lines += [
+        f"Spike height: the largest |u2| within {SPIKE_WINDOW:g} s of the first zero crossing of D. Peak: the "
+        f"largest |u2| over the whole run. Converged: max |xi_i| < {CONVERGED:g} at the end of the run.",
+        "",
+        "| T0 (s) | backward: spike | backward: peak | backward: converged | exact: spike | exact: peak "
+        "| exact: converged |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for i, T0 in enumerate(sw["sample_time"]):
+        lines.append(f"| {T0:g} | {sw['backward'][i]:.4g} | {sw['backward_peak'][i]:.4g} | "
+                     f"{'yes' if sw['backward_converged'][i] else 'no'} | {sw['exact'][i]:.4g} | "
+                     f"{sw['exact_peak'][i]:.4g} | {'yes' if sw['exact_converged'][i] else 'no'} |")
     lines += ["", "## Figures", ""]
     for f in rep.figures:
         if f.suffix == ".png":
