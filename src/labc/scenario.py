@@ -16,16 +16,23 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from labc.controllers import GAIN_NAMES, Gains
+from labc.controllers import GAIN_NAMES, PAPER_LAW, SACRIFICED_RULES, Gains, LawOptions
 from labc.errors import ScenarioError
 from labc.references import Constant, ExpressionError, Reference, admissible_xi3, to_reference
+from labc.references.planner import RestToRestPlan, plan_rest_to_rest
 
 CONTROLLERS = ("tracking", "positioning")
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 DERIVATIVE_MODES = ("exact", "backward")
 SINGULARITY_ACTIONS = ("stop", "continue")
 
-TOP_KEYS = ("name", "description", "controller", "duration", "initial", "gains", "reference", "simulation")
+TOP_KEYS = (
+    "name", "description", "controller", "duration", "initial", "gains", "reference", "plan", "law", "limits",
+    "simulation",
+)  # fmt: skip
+PLAN_KEYS = ("horizon", "excursion", "epsilon")
+LAW_KEYS = ("sacrificed", "epsilon")
+LIMIT_KEYS = ("u1", "u2")
 INITIAL_KEYS = ("xi", "xi_dot")
 REFERENCE_KEYS = ("xi1", "xi2", "xi3", "xi3_initial")
 SIMULATION_KEYS = (
@@ -102,6 +109,9 @@ class Scenario:
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     description: str = ""
     source: str = "<dict>"
+    plan: dict[str, float] | None = None
+    law: LawOptions = PAPER_LAW
+    law_given: dict[str, Any] = field(default_factory=dict)
 
     @property
     def initial_state(self) -> tuple[float, ...]:
@@ -111,7 +121,8 @@ class Scenario:
     def references(self) -> tuple[Reference, Reference, Reference]:
         """Return ``(xi1_ref, xi2_ref, xi3_ref)`` as Reference objects.
 
-        Positioning: all three are zero. Tracking with ``xi1`` and ``xi2`` given:
+        Positioning: all three are zero, or with a ``[plan]``, the planned rest-to-rest
+        references. Tracking with ``xi1`` and ``xi2`` given:
         ``xi3_ref`` is the admissible reference (xi3_ref'' = xi2_ref xi1_ref'').
         Tracking with ``xi1`` and ``xi3``: ``xi2_ref = xi3_ref'' / xi1_ref''`` is derived for
         display (see :func:`xi2_reference_values`); it is returned as ``None`` there.
@@ -140,7 +151,20 @@ class Scenario:
         }
         if self.controller == "tracking":
             data["reference"] = dict(self.reference)
+        if self.plan is not None:
+            data["plan"] = dict(self.plan)
+        if self.law_given:
+            data["law"] = dict(self.law_given)
+        limits = {k: v for k, v in (("u1", self.law.u1_max), ("u2", self.law.u2_max)) if v is not None}
+        if limits:
+            data["limits"] = limits
         return data
+
+    def rest_to_rest_plan(self) -> RestToRestPlan | None:
+        """The planned references of a ``[plan]`` positioning scenario (None otherwise)."""
+        if self.plan is None:
+            return None
+        return plan_rest_to_rest(self.xi0, self.xi_dot0, self.plan["horizon"], self.plan.get("excursion"))
 
 
 def _fail(source: str, key: str, problem: str, fix: str) -> ScenarioError:
@@ -234,6 +258,9 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
 
     reference = _validate_reference(source, controller, data.get("reference"))
     simulation = _validate_simulation(source, data.get("simulation", {}))
+    plan = _validate_plan(source, controller, data.get("plan"), duration)
+    law_given = dict(_table(source, "law", data.get("law", {}), LAW_KEYS))
+    limits = _table(source, "limits", data.get("limits", {}), LIMIT_KEYS)
     scenario = Scenario(
         name=name,
         controller=controller,
@@ -245,9 +272,56 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         simulation=simulation,
         description=description,
         source=source,
+        plan=plan,
     )
+    law = _validate_law(source, scenario, law_given, limits)
+    scenario = dataclasses.replace(scenario, law=law, law_given=law_given)
     scenario.references()  # parse every expression now, so errors surface at load time
     return scenario
+
+
+def _validate_plan(source: str, controller: str, table: Any, duration: float) -> dict[str, float] | None:
+    if table is None:
+        return None
+    table = _table(source, "plan", table, PLAN_KEYS)
+    if controller != "positioning":
+        raise _fail(source, "plan", "only used with controller = 'positioning'",
+                    "delete [plan], or use controller = 'positioning'")
+    if "horizon" not in table:
+        raise _fail(source, "plan.horizon", "missing", "add horizon = T, the arrival time in seconds")
+    plan = {"horizon": _number(source, "plan.horizon", table["horizon"], positive=True)}
+    if plan["horizon"] > duration:
+        raise _fail(source, "plan.horizon", f"{plan['horizon']} is beyond duration = {duration}",
+                    "use a horizon shorter than the duration")
+    if "excursion" in table:
+        plan["excursion"] = _number(source, "plan.excursion", table["excursion"])
+    if "epsilon" in table:
+        plan["epsilon"] = _number(source, "plan.epsilon", table["epsilon"], positive=True)
+    return plan
+
+
+def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], limits: dict[str, Any]) -> LawOptions:
+    default = "planned" if scenario.plan is not None else "ratio"
+    rule = _choice(source, "law.sacrificed", law.get("sacrificed", default), SACRIFICED_RULES)
+    epsilon = 0.0
+    if "epsilon" in law:
+        epsilon = _number(source, "law.epsilon", law["epsilon"], positive=True)
+        if rule == "ratio":
+            raise _fail(source, "law.epsilon", "the paper's ratio N/D has no epsilon",
+                        "delete law.epsilon, or set law.sacrificed = 'damped' or 'planned'")
+    if rule == "planned":
+        if scenario.plan is None and not (scenario.controller == "tracking" and "xi2" in scenario.reference
+                                          and "xi3" not in scenario.reference):
+            raise _fail(source, "law.sacrificed", "'planned' needs an admissible xi2 reference",
+                        "add a [plan] (positioning), or give reference.xi2 without xi3 (tracking)")
+        if epsilon == 0.0:
+            if scenario.plan is None:
+                raise _fail(source, "law.epsilon", "missing for sacrificed = 'planned'", "add law.epsilon = 1e-3")
+            epsilon = scenario.plan.get("epsilon") or float(scenario.rest_to_rest_plan().epsilon)
+    if rule == "damped" and epsilon == 0.0:
+        raise _fail(source, "law.epsilon", "missing for sacrificed = 'damped'", "add law.epsilon = 1e-3")
+    u_max = {k: _number(source, f"limits.{k}", v, positive=True) for k, v in limits.items()}
+    return LawOptions(sacrificed=rule, epsilon=epsilon, u1_max=u_max.get("u1"), u2_max=u_max.get("u2"))
 
 
 def _validate_reference(source: str, controller: str, table: Any) -> dict[str, Any]:
@@ -317,6 +391,12 @@ def _validate_simulation(source: str, table: Any) -> SimulationSettings:
 
 
 def _build_references(scenario: Scenario) -> tuple[Reference, Reference | None, Reference]:
+    if scenario.plan is not None:
+        try:
+            plan = scenario.rest_to_rest_plan()
+        except ValueError as exc:
+            raise _fail(scenario.source, "plan", str(exc), "change plan.excursion or plan.horizon") from None
+        return plan.xi1, plan.xi2, plan.xi3
     if scenario.controller == "positioning":
         zero = Constant(0.0)
         return zero, zero, zero

@@ -2,8 +2,11 @@
 
 from labc.controllers.labc import (
     GAIN_NAMES,
+    PAPER_LAW,
+    SACRIFICED_RULES,
     Gains,
     LabcOutput,
+    LawOptions,
     SacrificedVariable,
     labc_control,
     sacrificed_variable,
@@ -12,8 +15,11 @@ from labc.controllers.labc import (
 
 __all__ = [
     "GAIN_NAMES",
+    "PAPER_LAW",
+    "SACRIFICED_RULES",
     "Gains",
     "LabcOutput",
+    "LawOptions",
     "SacrificedVariable",
     "labc_control",
     "sacrificed_variable",

@@ -11,12 +11,13 @@ from typing import Any
 
 import numpy as np
 
-from labc.controllers import Gains
+from labc.controllers import PAPER_LAW, Gains, LabcOutput, LawOptions, SacrificedVariable, labc_control
+from labc.controllers import sacrificed_variable as _sacrificed_variable
 from labc.references import Reference
 
 
 class ClosedLoop:
-    """A scenario's references and gains, ready for the controller at any times.
+    """A scenario's references, gains and law options, ready for the controller at any time.
 
     Parameters
     ----------
@@ -24,15 +25,38 @@ class ClosedLoop:
         ``(xi1_ref, xi2_ref or None, xi3_ref)`` as from :meth:`labc.scenario.Scenario.references`.
     gains : Gains
         Controller gains.
+    law : LawOptions
+        Sacrificed-variable rule and input limits.
     """
 
-    def __init__(self, references: tuple[Reference, Reference | None, Reference], gains: Gains) -> None:
+    def __init__(self, references: tuple[Reference, Reference | None, Reference], gains: Gains,
+                 law: LawOptions = PAPER_LAW) -> None:
         self.ref1, self.ref2, self.ref3 = references
         self.gains = gains
+        self.law = law
+
+    @classmethod
+    def of(cls, scenario) -> "ClosedLoop":
+        """The closed loop of a :class:`~labc.scenario.Scenario`."""
+        return cls(scenario.references(), scenario.gains, scenario.law)
 
     def reference_derivatives(self, t: float | np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Derivatives 0..4 of xi1_ref and xi3_ref at ``t`` (each shape ``(5,) + shape(t)``)."""
         return self.ref1.derivatives(t, 4), self.ref3.derivatives(t, 4)
+
+    def _ref2(self, t: float | np.ndarray) -> np.ndarray | None:
+        # Only the planned rule uses xi2_ref inside the law.
+        return self.ref2.derivatives(t, 2) if self.law.sacrificed == "planned" else None
+
+    def control(self, t: float | np.ndarray, states: np.ndarray) -> LabcOutput:
+        """Evaluate the law at time(s) ``t`` for state(s) ``states`` (shape ``(..., 6)``)."""
+        r1, r3 = self.reference_derivatives(t)
+        return labc_control(states, r1, r3, self.gains, self.law, self._ref2(t))
+
+    def sacrificed_variable(self, t: float | np.ndarray, states: np.ndarray) -> SacrificedVariable:
+        """D, N, xi2_ez and its exact derivatives, and u1, at ``t`` for ``states``."""
+        r1, r3 = self.reference_derivatives(t)
+        return _sacrificed_variable(states, r1, r3, self.gains, self.law, self._ref2(t))
 
     def xi2_reference(self, t: np.ndarray, r1: np.ndarray, r3: np.ndarray) -> np.ndarray:
         """xi2_ref at ``t``: the given one, or xi3_ref'' / xi1_ref'' (NaN where xi1_ref'' = 0)."""

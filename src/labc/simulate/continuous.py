@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from labc.analysis.metrics import summary_metrics
-from labc.controllers import labc_control
 from labc.errors import SimulationError
 from labc.plants import chained_form_rhs
 from labc.scenario import Scenario
@@ -43,24 +44,20 @@ def simulate_continuous(scenario: Scenario) -> Result:
     Result
     """
     sim = scenario.simulation
-    loop = ClosedLoop(scenario.references(), scenario.gains)
-    gains = scenario.gains
+    loop = ClosedLoop.of(scenario)
     y0 = np.array(scenario.initial_state, dtype=float)
     limit = sim.max_xi2_ez
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        r1, r3 = loop.reference_derivatives(t)
-        out = labc_control(y, r1, r3, gains)
+        out = loop.control(t, y)
         return chained_form_rhs(y, out.u1, out.u2)
 
     def blow_up(t: float, y: np.ndarray) -> float:
-        # |N| - limit |D| turns positive when |xi2_ez| = |N/D| passes the limit.
-        r1, r3 = loop.reference_derivatives(t)
-        e1, e1d = r1[0] - y[0], r1[1] - y[3]
-        e3, e3d = r3[0] - y[2], r3[1] - y[5]
-        D = r1[2] + gains.k11 * e1d + gains.k10 * e1
-        N = r3[2] + gains.k31 * e3d + gains.k30 * e3
-        return float(abs(N) - limit * abs(D))
+        # Turns positive when |xi2_ez| passes the limit (for the ratio N/D: |N| = limit |D|).
+        sv = loop.sacrificed_variable(t, y)
+        if scenario.law.sacrificed == "ratio":
+            return float(abs(sv.N) - limit * abs(sv.D))
+        return float(abs(sv.xi2_ez) - limit)
 
     blow_up.terminal = True  # type: ignore[attr-defined]
     blow_up.direction = 1  # type: ignore[attr-defined]
@@ -83,8 +80,7 @@ def simulate_continuous(scenario: Scenario) -> Result:
             if len(t_out) == 0:
                 raise SimulationError(f"integrator failed at t = 0: {sol.message}; try method = 'Radau'")
             y_last = states[-1]
-            r1, r3 = loop.reference_derivatives(t_out[-1])
-            z = labc_control(y_last, r1, r3, gains).xi2_ez
+            z = loop.control(t_out[-1], y_last).xi2_ez
             if not np.isfinite(z) or abs(z) > 1e3:
                 singularity = _singularity(loop, scenario, float(t_out[-1]), y_last)
             else:
@@ -94,14 +90,15 @@ def simulate_continuous(scenario: Scenario) -> Result:
                 )
 
     r1, r3 = loop.reference_derivatives(t_out)
-    law = labc_control(states, r1, r3, gains)
+    law = loop.control(t_out, states)
     signals = output_signals(loop, t_out, states, u1=law.u1, u2=law.u2, D=law.D, N=law.N, xi2_ez=law.xi2_ez,
                              r1=r1, r3=r3)
     crossings = [] if singularity is None else [{"time": singularity.time, "N": singularity.N, "singular": True}]
     result = Result(
         signals=signals,
         scenario=scenario.to_dict(),
-        metadata=run_metadata({"kind": "continuous", "method": sim.method, "rtol": sim.rtol, "atol": sim.atol}),
+        metadata=run_metadata({"kind": "continuous", "method": sim.method, "rtol": sim.rtol, "atol": sim.atol,
+                               "law": dataclasses.asdict(scenario.law)}),
         status="completed" if singularity is None else "singular",
         singularity=singularity,
         d_crossings=crossings,
@@ -111,8 +108,7 @@ def simulate_continuous(scenario: Scenario) -> Result:
 
 
 def _singularity(loop: ClosedLoop, scenario: Scenario, t: float, y: np.ndarray) -> Singularity:
-    r1, r3 = loop.reference_derivatives(t)
-    law = labc_control(y, r1, r3, loop.gains)
+    law = loop.control(t, y)
     crossing = locate_d_crossing(loop, t, float(y[0]), float(y[3]), scenario.duration + 10.0)
     return Singularity(time=t if crossing is None else crossing, detected_at=t, state=[float(v) for v in y],
                        D=float(law.D), N=float(law.N))

@@ -13,10 +13,12 @@ discrete derivative block would produce. Start-up of the backward differences:
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from labc.analysis.metrics import summary_metrics
-from labc.controllers import sacrificed_variable, second_input
+from labc.controllers import second_input
 from labc.plants import zero_order_hold_step
 from labc.scenario import Scenario
 from labc.simulate.common import ClosedLoop, output_signals, run_metadata
@@ -50,7 +52,7 @@ def simulate_sampled(scenario: Scenario) -> Result:
     """
     sim = scenario.simulation
     T0 = float(sim.sample_time)
-    loop = ClosedLoop(scenario.references(), scenario.gains)
+    loop = ClosedLoop.of(scenario)
     gains = scenario.gains
     t = sample_times(scenario.duration, T0)
     r1_all, r3_all = loop.reference_derivatives(t)
@@ -64,7 +66,7 @@ def simulate_sampled(scenario: Scenario) -> Result:
     last = n - 1
     for k in range(n):
         x = states[k]
-        sv = sacrificed_variable(x, r1_all[:, k], r3_all[:, k], gains)
+        sv = loop.sacrificed_variable(t[k], x)
         z = float(sv.xi2_ez)
         if sim.derivatives == "exact":
             zd, zdd = float(sv.xi2_ez_dot), float(sv.xi2_ez_ddot)
@@ -73,7 +75,7 @@ def simulate_sampled(scenario: Scenario) -> Result:
             zdd = (z - 2 * history[-1] + history[-2]) / T0**2 if len(history) >= 2 else 0.0
         history = (history + [z])[-2:]
         u1 = float(sv.u1)
-        u2 = float(second_input(x, z, zd, zdd, gains))
+        u2 = float(second_input(x, z, zd, zdd, gains, scenario.law.u2_max))
         cols["u1"][k], cols["u2"][k], cols["D"][k], cols["N"][k], cols["xi2_ez"][k] = u1, u2, sv.D, sv.N, z
         if k > 0 and np.sign(cols["D"][k]) != np.sign(cols["D"][k - 1]):
             crossing = _crossing(t, cols, k)
@@ -98,7 +100,8 @@ def simulate_sampled(scenario: Scenario) -> Result:
         signals=signals,
         scenario=scenario.to_dict(),
         metadata=run_metadata({"kind": "sampled", "sample_time": T0, "derivatives": sim.derivatives,
-                               "plant_integration": "exact zero-order-hold flow"}),
+                               "plant_integration": "exact zero-order-hold flow",
+                               "law": dataclasses.asdict(scenario.law)}),
         status="completed" if singularity is None else "singular",
         singularity=singularity,
         d_crossings=crossings,
