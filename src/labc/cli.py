@@ -105,6 +105,139 @@ def reproduce(out_dir: Path, formats: str) -> None:
                f"report {rep.report}")
 
 
+@cli.command()
+@click.argument("scenario", metavar="SCENARIO")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print one JSON object (keys include d_zero_crossings: all crossing times, ascending).")
+def analyze(scenario: str, as_json: bool) -> None:
+    """Predict, without simulating, whether and when D = xi1'' crosses zero in SCENARIO.
+
+    e1 obeys the linear ODE (19) exactly, so D(t) is known in closed form; N at each
+    crossing follows from the closed-form e2 and the linear e3 cascade. Prints the poles of
+    the three error equations, whether the pole ordering of Remarks 3 and 6 holds, every
+    zero crossing of D on [0, duration] with N there, the minimum |D|, and the verdict.
+    """
+    import json
+
+    import labc
+    from labc.analysis.prediction import predict
+
+    sc = labc.load_scenario(scenario)
+    pred = predict(sc)
+    if as_json:
+        click.echo(json.dumps(pred.to_dict(), indent=2))
+        return
+    _print_prediction(sc, pred)
+
+
+@cli.command()
+@click.option("--poles", default=None, metavar="P1,P2",
+              help="Two poles, e.g. '-1,-2' or '-0.5+0.8j,-0.5-0.8j': print k0, k1.")
+@click.option("--wn", type=float, default=None, help="Natural frequency, rad/s (with --zeta): print k0, k1.")
+@click.option("--zeta", type=float, default=None, help="Damping ratio (with --wn).")
+@click.option("--gains", "gain_pair", default=None, metavar="K0,K1",
+              help="k_i0,k_i1 of one error equation: print its poles, wn and zeta.")
+@click.option("--search", "search_scenario", default=None, metavar="SCENARIO",
+              help="Search k10, k11 for which D has no zero crossing on the horizon of SCENARIO and e1 "
+                   "converges; print the gains as a [gains] table, or why none exist.")
+def design(poles: str | None, wn: float | None, zeta: float | None, gain_pair: str | None,
+           search_scenario: str | None) -> None:
+    """Gains from poles or (wn, zeta) and back; search singularity-free xi1 gains.
+
+    Each error equation is e'' + k1 e' + k0 e = 0 with s^2 + k1 s + k0 = (s - p1)(s - p2)
+    = s^2 + 2 zeta wn s + wn^2. Give exactly one of --poles, --wn/--zeta, --gains, --search.
+    """
+    from labc.analysis import design as gd
+
+    given = [poles is not None, wn is not None or zeta is not None, gain_pair is not None,
+             search_scenario is not None]
+    if sum(given) != 1:
+        raise click.UsageError("give exactly one of --poles, --wn with --zeta, --gains, --search")
+    try:
+        if poles is not None:
+            p1, p2 = _pair(poles, "--poles", complex)
+            k0, k1 = gd.gains_from_poles(p1, p2)
+            click.echo(f"k0 = {k0:.12g}\nk1 = {k1:.12g}")
+        elif gain_pair is not None:
+            k0, k1 = _pair(gain_pair, "--gains", float)
+            p1, p2 = gd.poles_from_gains(k0, k1)
+            w, z = gd.frequency_from_gains(k0, k1)
+            click.echo(f"poles = {_complex(p1)}, {_complex(p2)}\nwn = {w:.12g} rad/s\nzeta = {z:.12g}")
+        elif search_scenario is not None:
+            import labc
+
+            found = gd.search_crossing_free_gains(labc.load_scenario(search_scenario))
+            if not found.found:
+                click.echo(f"none found: {found.reason}")
+                return
+            click.echo(f"# {found.reason}\n[gains]")
+            for name, value in found.gains.as_dict().items():
+                click.echo(f"{name} = {value:.6g}")
+        else:
+            if wn is None or zeta is None:
+                raise click.UsageError("--wn and --zeta go together")
+            k0, k1 = gd.gains_from_frequency(wn, zeta)
+            click.echo(f"k0 = {k0:.12g}\nk1 = {k1:.12g}")
+    except ValueError as exc:
+        raise click.BadParameter(str(exc)) from None
+
+
+def _pair(text: str, option: str, kind: type) -> tuple:
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = tuple(kind(p.replace(" ", "")) for p in parts)
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: expected two numbers separated by a comma", param_hint=option) from None
+    if len(values) != 2:
+        raise click.BadParameter(f"{text!r}: expected two numbers separated by a comma", param_hint=option)
+    return values
+
+
+def _complex(z: complex) -> str:
+    return f"{z.real:.6g}" if z.imag == 0 else f"{z.real:.6g}{z.imag:+.6g}j"
+
+
+def _print_prediction(sc, pred) -> None:
+    from labc.analysis.design import frequency_from_gains
+
+    law = {"ratio": "the paper's xi2_ez = N/D", "damped": f"damped, eps = {sc.law.epsilon:g}",
+           "planned": f"planned references, eps = {sc.law.epsilon:.3g}"}[sc.law.sacrificed]
+    click.echo(f"{sc.name}: {sc.controller}, law: {law}, horizon {sc.duration:g} s")
+    click.echo("error equation        poles                       wn (rad/s)  zeta")
+    for i, label in ((1, "e1 (19)"), (2, "e2 (21)"), (3, "e3 (24)")):
+        k0, k1 = getattr(sc.gains, f"k{i}0"), getattr(sc.gains, f"k{i}1")
+        p = pred.poles[f"e{i}"]
+        w, z = frequency_from_gains(k0, k1)
+        click.echo(f"  {label}  {', '.join(_complex(x) for x in p):28s}  {w:9.4g}  {z:6.3g}")
+    click.echo("pole ordering of Remarks 3 and 6 (e1 slower than e3): "
+               + ("holds" if pred.ordering_holds else "does NOT hold"))
+    n = len(pred.crossings)
+    click.echo(f"D = xi1'' on [0, {sc.duration:g}] s: "
+               + (f"{n} zero crossing{'s' if n > 1 else ''}, first at t = {pred.crossings[0].time:.6f} s" if n
+                  else "no zero crossing")
+               + f"; min |D| = {pred.min_abs_D:.3g} at t = {pred.min_abs_D_time:.4g} s")
+    for c in pred.crossings[:12]:
+        kind = "singular" if c.singular else "removable (N vanishes too)"
+        n_text = "n/a" if c.N is None else f"{c.N:.3e}"
+        click.echo(f"  t = {c.time:.6f} s   N = {n_text:>10s}   {kind}")
+    if n > 12:
+        click.echo(f"  ... {n - 12} more (labc analyze --json lists all)")
+    first = pred.first_singular
+    if first is not None and sc.law.sacrificed == "ratio" and not sc.simulation.sampled:
+        verdict = (f"SINGULAR at t = {first.time:.4f} s: the continuous run stops there (labc run exits 3). "
+                   "Remedies: labc design --search, a [plan], law.sacrificed = 'damped', or a sampled controller")
+    elif first is not None and sc.law.sacrificed == "ratio":
+        verdict = (f"the sampled controller will run through {sum(1 for c in pred.crossings if c.singular)} "
+                   "singular crossing(s) with spikes in u2")
+    elif first is not None:
+        verdict = f"D crosses zero, but xi2_ez is bounded by the {sc.law.sacrificed} rule"
+    else:
+        verdict = "regular: xi2_ez = N/D stays finite on the horizon"
+    click.echo(f"verdict: {verdict}")
+    for note in pred.notes:
+        click.echo(f"note: {note}")
+
+
 @cli.command(name="scenarios")
 def list_scenarios() -> None:
     """List the scenarios shipped with labc (usable by name wherever a file is asked)."""

@@ -38,10 +38,19 @@ def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray
         ``e``, ``e'`` and ``e''`` at ``t``.
     """
     t = np.asarray(t, dtype=float)
-    A = companion(k0, k1)
-    flows = expm((t.reshape(-1) - t0)[:, None, None] * A)  # (n, 2, 2)
-    x = flows @ np.array([e0, e_dot0])
-    e, ed = x[:, 0], x[:, 1]
+    s = t.reshape(-1) - t0
+    lam1, lam2 = np.roots([1.0, k1, k0]).astype(complex)
+    if abs(lam1 - lam2) > 1e-6 * max(1.0, abs(lam1)):
+        # Distinct poles: e = c1 exp(lam1 s) + c2 exp(lam2 s).
+        c1 = (e_dot0 - lam2 * e0) / (lam1 - lam2)
+        c2 = (lam1 * e0 - e_dot0) / (lam1 - lam2)
+        m1, m2 = c1 * np.exp(lam1 * s), c2 * np.exp(lam2 * s)
+        e, ed = (m1 + m2).real, (lam1 * m1 + lam2 * m2).real
+    else:
+        # (Nearly) repeated poles: the matrix exponential stays accurate where the modal form would not.
+        flows = expm(s[:, None, None] * companion(k0, k1))  # (n, 2, 2)
+        x = flows @ np.array([e0, e_dot0])
+        e, ed = x[:, 0], x[:, 1]
     edd = -k1 * ed - k0 * e
     return np.stack([e, ed, edd]).reshape((3,) + t.shape)
 
