@@ -7,6 +7,7 @@ message on stderr; 3 a detected singularity (partial outputs are still written);
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -236,6 +237,48 @@ def _print_prediction(sc, pred) -> None:
     click.echo(f"verdict: {verdict}")
     for note in pred.notes:
         click.echo(f"note: {note}")
+
+
+@cli.command()
+@click.argument("scenario", metavar="SCENARIO")
+@click.option("--samples", type=int, default=1000, show_default=True, help="Number of random initial states.")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the random generator.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder. Default: labc-study/<scenario name>.")
+@click.option("--format", "formats", default="png", show_default=True, help="Figure formats, comma separated.")
+def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats: str) -> None:
+    """Compare law variants over many random initial states of SCENARIO.
+
+    The [study] table of the scenario gives the distribution (uniform box) and the
+    variants: paper (xi2_ez = N/D), damped (N D / (D^2 + eps^2)), planned (tracking an
+    admissible rest-to-rest plan). Prints the table (fraction converged and singular, peak
+    |u1| and |u2|, settling time) and writes study.md, study.json, runs.csv and histograms.
+    """
+    from tqdm import tqdm
+
+    import labc
+    from labc.analysis.study import run_study
+    from labc.report.study_report import table_markdown, write_study
+
+    fmt_list = _formats(formats)
+    sc = labc.load_scenario(scenario)
+    out = out_dir if out_dir is not None else Path("labc-study") / sc.name
+    _make_dir(out)
+    bars: list = []
+
+    def progress(variant: str, index: int, total: int):
+        bar = tqdm(total=total, desc=f"{variant:8s}", unit="step", file=sys.stderr, leave=True,
+                   disable=not sys.stderr.isatty() and os.environ.get("LABC_PROGRESS") != "1")
+        bars.append(bar)
+        return bar.update
+
+    result = run_study(sc, samples=samples, seed=seed, progress=progress)
+    for bar in bars:
+        bar.close()
+    command = f"labc study {scenario} --samples {samples} --seed {seed}"
+    files = write_study(result, out, command, formats=fmt_list)
+    click.echo(table_markdown(result))
+    click.echo(f"wrote {len(files)} files in {out} (study.md, study.json, runs.csv, figures/)")
 
 
 @cli.command(name="scenarios")

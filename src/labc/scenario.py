@@ -28,11 +28,13 @@ SINGULARITY_ACTIONS = ("stop", "continue")
 
 TOP_KEYS = (
     "name", "description", "controller", "duration", "initial", "gains", "reference", "plan", "law", "limits",
-    "simulation",
+    "simulation", "study",
 )  # fmt: skip
 PLAN_KEYS = ("horizon", "excursion", "epsilon")
 LAW_KEYS = ("sacrificed", "epsilon")
 LIMIT_KEYS = ("u1", "u2")
+STUDY_KEYS = ("xi_low", "xi_high", "xi_dot_low", "xi_dot_high", "variants", "damped_epsilon", "plan_horizon",
+              "step", "tolerance")
 INITIAL_KEYS = ("xi", "xi_dot")
 REFERENCE_KEYS = ("xi1", "xi2", "xi3", "xi3_initial")
 SIMULATION_KEYS = (
@@ -112,6 +114,7 @@ class Scenario:
     plan: dict[str, float] | None = None
     law: LawOptions = PAPER_LAW
     law_given: dict[str, Any] = field(default_factory=dict)
+    study: dict[str, Any] | None = None
 
     @property
     def initial_state(self) -> tuple[float, ...]:
@@ -158,6 +161,8 @@ class Scenario:
         limits = {k: v for k, v in (("u1", self.law.u1_max), ("u2", self.law.u2_max)) if v is not None}
         if limits:
             data["limits"] = limits
+        if self.study is not None:
+            data["study"] = dict(self.study)
         return data
 
     def rest_to_rest_plan(self) -> RestToRestPlan | None:
@@ -275,7 +280,10 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         plan=plan,
     )
     law = _validate_law(source, scenario, law_given, limits)
-    scenario = dataclasses.replace(scenario, law=law, law_given=law_given)
+    study = data.get("study")
+    if study is not None:
+        study = dict(_table(source, "study", study, STUDY_KEYS))
+    scenario = dataclasses.replace(scenario, law=law, law_given=law_given, study=study)
     scenario.references()  # parse every expression now, so errors surface at load time
     return scenario
 

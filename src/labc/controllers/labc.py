@@ -91,23 +91,25 @@ class LawOptions:
         ``"planned"``: xi2_ez = xi2_ref + M D / (D^2 + epsilon^2) with M = N - xi2_ref D,
         for admissible (planned) references: it equals N / D where abs(D) >> epsilon and
         xi2_ref where the tracking errors vanish.
-    epsilon : float
-        Regularisation of ``"damped"`` and ``"planned"`` (must be 0 for ``"ratio"``).
+    epsilon : float or ndarray
+        Regularisation of ``"damped"`` and ``"planned"`` (must be 0 for ``"ratio"``); an
+        array of batch shape gives each member of a batch its own.
     u1_max, u2_max : float or None
         Input limits: the applied inputs are clipped to [-u_max, u_max].
     """
 
     sacrificed: str = "ratio"
-    epsilon: float = 0.0
+    epsilon: float | np.ndarray = 0.0
     u1_max: float | None = None
     u2_max: float | None = None
 
     def __post_init__(self) -> None:
         if self.sacrificed not in SACRIFICED_RULES:
             raise ValueError(f"sacrificed must be one of {SACRIFICED_RULES}, got {self.sacrificed!r}")
-        if self.sacrificed == "ratio" and self.epsilon != 0.0:
+        eps = np.asarray(self.epsilon)
+        if self.sacrificed == "ratio" and np.any(eps != 0.0):
             raise ValueError("epsilon must be 0 for the paper's ratio N/D")
-        if self.sacrificed != "ratio" and not self.epsilon > 0.0:
+        if self.sacrificed != "ratio" and not np.all(eps > 0.0):
             raise ValueError(f"the {self.sacrificed!r} sacrificed variable needs epsilon > 0")
 
     @property
@@ -205,7 +207,7 @@ def sacrificed_variable(
         M = N - c[0] * D
         Md = Nd - c[1] * D - c[0] * Dd
         Mdd = Ndd - c[2] * D - 2.0 * c[1] * Dd - c[0] * Ddd
-        if options.epsilon == 0.0:
+        if options.sacrificed == "ratio":
             dev = M / D
             dev_d = (Md - dev * Dd) / D
             dev_dd = (Mdd - 2.0 * dev_d * Dd - dev * Ddd) / D

@@ -31,7 +31,7 @@ from .base import MAX_ORDER, Reference, _check_order
 from .expression import T as TIME
 
 #: Relative regularisation of the planned sacrificed variable: eps = this * max |xi1_ref''|.
-PLAN_EPSILON_FRACTION = 1e-3
+PLAN_EPSILON_FRACTION = 2e-2
 #: Floor of the suggested regularisation (a plan that does not move at all).
 MIN_EPSILON = 1e-12
 #: Excursion amplitudes tried, in units of sqrt(|xi3(0)| + T |xi3'(0)|).

@@ -14,6 +14,7 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no display needed, none may exist
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 BLUE, RED, GREEN, ORANGE, MAGENTA = "tab:blue", "tab:red", "tab:green", "tab:orange", "m"
@@ -172,3 +173,69 @@ def _run_note(result) -> str | None:
     if result.singularity is not None:
         parts.append(f"singular at t = {result.singularity.time:.4f} s")
     return "; ".join(parts) or None
+
+
+def histogram_figure(
+    path_stem: str | Path,
+    series: dict[str, np.ndarray],
+    *,
+    xlabel: str,
+    title: str,
+    logx: bool = False,
+    bins: int = 40,
+    note: str | None = None,
+    formats: Sequence[str] = ("png",),
+) -> list[Path]:
+    """Overlaid histograms (one per named series, shared bins; non-finite values left out).
+
+    Parameters
+    ----------
+    path_stem : str or Path
+        Output path without extension.
+    series : dict of str to ndarray
+        Label -> values.
+    xlabel, title : str
+        Axis label (with units) and title.
+    logx : bool
+        Logarithmic bins and axis (positive values only).
+    bins : int
+        Number of bins.
+    note : str, optional
+        Second title line.
+    formats : sequence of str
+        File formats.
+
+    Returns
+    -------
+    list of Path
+    """
+    path_stem = Path(path_stem)
+    path_stem.parent.mkdir(parents=True, exist_ok=True)
+    clean = {k: np.asarray(v, dtype=float)[np.isfinite(v)] for k, v in series.items()}
+    if logx:
+        clean = {k: v[v > 0] for k, v in clean.items()}
+    everything = np.concatenate([v for v in clean.values() if len(v)] or [np.array([1.0])])
+    lo, hi = float(everything.min()), float(everything.max())
+    if hi <= lo:
+        hi = lo * 1.1 + 1e-12 if lo > 0 else lo + 1.0
+    edges = np.geomspace(lo, hi, bins + 1) if logx else np.linspace(lo, hi, bins + 1)
+    colors = [BLUE, ORANGE, GREEN, RED, MAGENTA]
+    with plt.rc_context(STYLE):
+        fig, ax = plt.subplots(figsize=(4.2, 2.8), layout="constrained")
+        for (label, values), color in zip(clean.items(), colors):
+            ax.hist(values, bins=edges, histtype="stepfilled", alpha=0.35, color=color,
+                    label=f"{label} ({len(values)})", edgecolor=color, linewidth=1.0)
+        if logx:
+            ax.set_xscale("log")
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # no crowded minor labels
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("runs")
+        ax.set_title(title if not note else f"{title}\n{note}", fontsize=8 if not note else 7)
+        ax.legend(loc="best", framealpha=0.85)
+        written = []
+        for fmt in formats:
+            out = path_stem.with_suffix(f".{fmt}")
+            fig.savefig(out)
+            written.append(out)
+        plt.close(fig)
+    return written
