@@ -28,6 +28,8 @@ from labc.simulate.common import ClosedLoop
 
 #: Points of the scan of D for sign changes (each bracket is then refined by brentq).
 SCAN_POINTS = 40001
+#: |D| below this fraction of its peak on the horizon is rounding noise, not a sign.
+NOISE_FLOOR = 1e-12
 #: |N| below this (relative to the scale of N on the horizon) counts as vanishing with D.
 REMOVABLE_TOLERANCE = 1e-9
 
@@ -173,8 +175,8 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
     t = np.linspace(0.0, T, scan_points)
     D = denominator_closed_form(scenario, t)
     scale = float(np.max(np.abs(D))) if len(D) else 0.0
-    # Exact zeros (a planned stop at rest) are not crossings; tiny values from rounding are.
-    D_scan = np.where(np.abs(D) <= 1e-300, 0.0, D)
+    # Values at rounding level (a plan at rest after its horizon) are zeros, not crossings.
+    D_scan = np.where(np.abs(D) <= NOISE_FLOOR * scale, 0.0, D)
     times = _roots(lambda s: float(denominator_closed_form(scenario, np.array([s]))[0]), t, D_scan)
     notes: list[str] = []
     # N on a coarse grid gives its scale; N at each crossing says whether it is removable.

@@ -98,15 +98,20 @@ def line_figure(
             ax.ticklabel_format(axis="y", useOffset=False)  # a constant u1 = 1e-4 must not read as noise
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
-        ax.set_title(title if not note else f"{title}\n{note}", fontsize=8 if not note else 7)
         if any(c.label for c in curves):
             ax.legend(loc="best", framealpha=0.85)
-        written = []
-        for fmt in formats:
-            out = path_stem.with_suffix(f".{fmt}")
-            fig.savefig(out)
-            written.append(out)
-        plt.close(fig)
+        return _save(fig, ax, path_stem, title, note, formats)
+
+
+def _save(fig, ax, path_stem: Path, title: str, note: str | None, formats: Sequence[str]) -> list[Path]:
+    """Set the title (with the note as a smaller second line), write every format, close."""
+    ax.set_title(title if not note else f"{title}\n{note}", fontsize=8 if not note else 7)
+    written = []
+    for fmt in formats:
+        out = path_stem.with_suffix(f".{fmt}")
+        fig.savefig(out)
+        written.append(out)
+    plt.close(fig)
     return written
 
 
@@ -230,12 +235,5 @@ def histogram_figure(
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())  # no crowded minor labels
         ax.set_xlabel(xlabel)
         ax.set_ylabel("runs")
-        ax.set_title(title if not note else f"{title}\n{note}", fontsize=8 if not note else 7)
         ax.legend(loc="best", framealpha=0.85)
-        written = []
-        for fmt in formats:
-            out = path_stem.with_suffix(f".{fmt}")
-            fig.savefig(out)
-            written.append(out)
-        plt.close(fig)
-    return written
+        return _save(fig, ax, path_stem, title, note, formats)

@@ -141,3 +141,23 @@ def run_metadata(simulator: dict[str, Any]) -> dict[str, Any]:
         "scipy": scipy.__version__,
         "simulator": simulator,
     }
+
+
+def finish_result(scenario, signals: dict[str, np.ndarray], simulator: dict[str, Any], singularity,
+                  crossings: list[dict[str, Any]]):
+    """Wrap a simulator's signals into a :class:`~labc.simulate.result.Result` with its metrics."""
+    import dataclasses
+
+    from labc.analysis.metrics import summary_metrics
+    from labc.simulate.result import Result
+
+    result = Result(
+        signals=signals,
+        scenario=scenario.to_dict(),
+        metadata=run_metadata({**simulator, "law": dataclasses.asdict(scenario.law)}),
+        status="completed" if singularity is None else "singular",
+        singularity=singularity,
+        d_crossings=crossings,
+    )
+    result.summary = summary_metrics(result)
+    return result

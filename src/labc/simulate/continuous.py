@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from labc.analysis.metrics import summary_metrics
 from labc.errors import SimulationError
 from labc.plants import chained_form_rhs
 from labc.scenario import Scenario
-from labc.simulate.common import ClosedLoop, output_signals, run_metadata
+from labc.simulate.common import ClosedLoop, finish_result, output_signals
 from labc.simulate.result import Result, Singularity
 from labc.simulate.singularity import locate_d_crossing
 
@@ -94,17 +92,8 @@ def simulate_continuous(scenario: Scenario) -> Result:
     signals = output_signals(loop, t_out, states, u1=law.u1, u2=law.u2, D=law.D, N=law.N, xi2_ez=law.xi2_ez,
                              r1=r1, r3=r3)
     crossings = [] if singularity is None else [{"time": singularity.time, "N": singularity.N, "singular": True}]
-    result = Result(
-        signals=signals,
-        scenario=scenario.to_dict(),
-        metadata=run_metadata({"kind": "continuous", "method": sim.method, "rtol": sim.rtol, "atol": sim.atol,
-                               "law": dataclasses.asdict(scenario.law)}),
-        status="completed" if singularity is None else "singular",
-        singularity=singularity,
-        d_crossings=crossings,
-    )
-    result.summary = summary_metrics(result)
-    return result
+    return finish_result(scenario, signals, {"kind": "continuous", "method": sim.method, "rtol": sim.rtol,
+                                             "atol": sim.atol}, singularity, crossings)
 
 
 def _singularity(loop: ClosedLoop, scenario: Scenario, t: float, y: np.ndarray) -> Singularity:

@@ -13,15 +13,13 @@ discrete derivative block would produce. Start-up of the backward differences:
 
 from __future__ import annotations
 
-import dataclasses
 
 import numpy as np
 
-from labc.analysis.metrics import summary_metrics
 from labc.controllers import second_input
 from labc.plants import zero_order_hold_step
 from labc.scenario import Scenario
-from labc.simulate.common import ClosedLoop, output_signals, run_metadata
+from labc.simulate.common import ClosedLoop, finish_result, output_signals
 from labc.simulate.result import Result, Singularity
 from labc.simulate.singularity import locate_d_crossing
 
@@ -96,18 +94,9 @@ def simulate_sampled(scenario: Scenario) -> Result:
         loop, t[keep], states[keep], u1=cols["u1"][keep], u2=cols["u2"][keep], D=cols["D"][keep],
         N=cols["N"][keep], xi2_ez=cols["xi2_ez"][keep], r1=r1_all[:, keep], r3=r3_all[:, keep],
     )
-    result = Result(
-        signals=signals,
-        scenario=scenario.to_dict(),
-        metadata=run_metadata({"kind": "sampled", "sample_time": T0, "derivatives": sim.derivatives,
-                               "plant_integration": "exact zero-order-hold flow",
-                               "law": dataclasses.asdict(scenario.law)}),
-        status="completed" if singularity is None else "singular",
-        singularity=singularity,
-        d_crossings=crossings,
-    )
-    result.summary = summary_metrics(result)
-    return result
+    simulator = {"kind": "sampled", "sample_time": T0, "derivatives": sim.derivatives,
+                 "plant_integration": "exact zero-order-hold flow"}
+    return finish_result(scenario, signals, simulator, singularity, crossings)
 
 
 def _crossing(t: np.ndarray, cols: dict[str, np.ndarray], k: int) -> dict:
