@@ -20,7 +20,7 @@ def _fmt(v: float | None, digits: int = 3) -> str:
 def table_markdown(result: StudyResult) -> str:
     """The study table as Markdown."""
     lines = [
-        "| variant | converged | singular | median peak abs(u1) | 95 % peak abs(u1) | median peak abs(u2) "
+        "| variant | converged | stopped | median peak abs(u1) | 95 % peak abs(u1) | median peak abs(u2) "
         "| 95 % peak abs(u2) | max peak abs(u2) | median settling (s) | 95 % settling (s) |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -71,7 +71,8 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
     singular = {k: m.singular_at for k, m in result.metrics.items() if np.any(np.isfinite(m.singular_at))}
     if singular:
         files += histogram_figure(out / "figures" / "hist_singular_time", singular, xlabel="time of stop (s)",
-                                  title="When runs stop at a singularity", formats=formats)
+                                  title="When runs are stopped", note="singular crossing, or abs(xi2_ez) past max_xi2_ez",
+                                  formats=formats)
     header = ["xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot"]
     columns = [result.states[:, i] for i in range(6)]
     for name, m in result.metrics.items():
@@ -98,8 +99,9 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
         f"xi_dot in [{s.xi_dot_low}, {s.xi_dot_high}] (NumPy default_rng, seed {result.seed}); gains "
         f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with step {s.step:g} s. Converged: every "
         f"abs(e_i) < {s.tolerance:g} at the end ({'against the origin' if sc.controller == 'positioning' else 'against the reference'}); "
-        "peaks and settling times are over the converged runs. Singular: the run stopped because "
-        f"abs(xi2_ez) passed {sc.simulation.max_xi2_ez:g}.",
+        "peaks and settling times are over the converged runs. Stopped: the run was stopped at a singular "
+        f"zero crossing of D (paper's law) or because abs(xi2_ez) passed {sc.simulation.max_xi2_ez:g} (a "
+        "diverging run).",
         "",
         table_markdown(result),
         "",
