@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 import labc
 from labc.simulate.result import COLUMNS
@@ -45,3 +46,16 @@ def test_singular_result_round_trips_with_its_diagnosis(tmp_path):
     assert back.singularity == res.singularity
     assert json.loads((tmp_path / "r.json").read_text())["diagnosis"]["singularity"]["message"].startswith(
         "singularity at t = 3.6211 s")
+
+
+def test_output_at_requested_times(small_tracking_file):
+    sc = labc.load_scenario(small_tracking_file)
+    times = np.array([0.0, 0.3, 1.7, 4.0])
+    res = labc.simulate(sc, times=times)
+    np.testing.assert_array_equal(res.t, times)
+    dense = labc.simulate(sc, output_step=0.1)
+    i = int(np.argmin(np.abs(dense.t - 1.7)))
+    assert abs(dense.t[i] - 1.7) < 1e-12
+    assert res["xi3"][2] == pytest.approx(dense["xi3"][i], rel=1e-8)
+    with pytest.raises(labc.ScenarioError, match="times"):
+        labc.simulate(sc, times=[0.0, 5.0])

@@ -22,7 +22,7 @@ def output_grid(duration: float, step: float) -> np.ndarray:
     return np.linspace(0.0, duration, n + 1)
 
 
-def simulate_continuous(scenario: Scenario) -> Result:
+def simulate_continuous(scenario: Scenario, times: np.ndarray | None = None) -> Result:
     """Integrate the continuous closed loop of a scenario.
 
     The run stops (status ``"singular"``) when ``|xi2_ez|`` reaches
@@ -36,6 +36,8 @@ def simulate_continuous(scenario: Scenario) -> Result:
     ----------
     scenario : Scenario
         Validated scenario; its ``simulation`` settings choose method and tolerances.
+    times : array_like, optional
+        Output times (ascending, within [0, duration]); default: every ``output_step``.
 
     Returns
     -------
@@ -60,7 +62,7 @@ def simulate_continuous(scenario: Scenario) -> Result:
     blow_up.terminal = True  # type: ignore[attr-defined]
     blow_up.direction = 1  # type: ignore[attr-defined]
 
-    t_grid = output_grid(scenario.duration, sim.output_step or DEFAULT_OUTPUT_STEP)
+    t_grid = output_grid(scenario.duration, sim.output_step or DEFAULT_OUTPUT_STEP) if times is None else times
     singularity = None
     if blow_up(0.0, y0) >= 0:
         t_out, states = np.array([0.0]), y0[None, :]
