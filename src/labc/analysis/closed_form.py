@@ -1,21 +1,15 @@
 """Closed-form solutions of the linear error equations of the paper.
 
 Error equations (19) and (21): ``e'' + k1 e' + k0 e = 0``. Their solution from
-``(e(t0), e'(t0))`` is the matrix exponential of the companion matrix, which this module
-evaluates for many times at once.
+``(e(t0), e'(t0))`` is evaluated in closed form for many times at once, in a form that is
+accurate for distinct, repeated and complex poles alike.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 from labc.controllers import Gains
-
-
-def companion(k0: float, k1: float) -> np.ndarray:
-    """Companion matrix of ``s^2 + k1 s + k0``: d/dt (e, e') = A (e, e')."""
-    return np.array([[0.0, 1.0], [-k0, -k1]])
 
 
 def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray, t0: float = 0.0) -> np.ndarray:
@@ -39,18 +33,29 @@ def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray
     """
     t = np.asarray(t, dtype=float)
     s = t.reshape(-1) - t0
-    lam1, lam2 = np.roots([1.0, k1, k0]).astype(complex)
-    if abs(lam1 - lam2) > 1e-6 * max(1.0, abs(lam1)):
-        # Distinct poles: e = c1 exp(lam1 s) + c2 exp(lam2 s).
-        c1 = (e_dot0 - lam2 * e0) / (lam1 - lam2)
-        c2 = (lam1 * e0 - e_dot0) / (lam1 - lam2)
-        m1, m2 = c1 * np.exp(lam1 * s), c2 * np.exp(lam2 * s)
-        e, ed = (m1 + m2).real, (lam1 * m1 + lam2 * m2).real
-    else:
-        # (Nearly) repeated poles: the matrix exponential stays accurate where the modal form would not.
-        flows = expm(s[:, None, None] * companion(k0, k1))  # (n, 2, 2)
-        x = flows @ np.array([e0, e_dot0])
-        e, ed = x[:, 0], x[:, 1]
+    # Fundamental solution phi (phi(0) = 0, phi'(0) = 1) of s^2 + k1 s + k0 with roots m +- d:
+    # phi = exp(m s) sinh(d s) / d, written so that it stays accurate for repeated roots
+    # (d -> 0) and does not overflow for well-separated real roots.
+    m = -k1 / 2.0
+    d2 = m * m - k0
+    if d2 < 0:  # complex poles m +- i w
+        w = np.sqrt(-d2)
+        decay = np.exp(m * s)
+        S, C = decay * np.sin(w * s) / w, decay * np.cos(w * s)
+    elif np.sqrt(d2) * max(float(np.max(np.abs(s), initial=0.0)), 1e-300) < 1e-3:  # (nearly) repeated
+        d = np.sqrt(d2)
+        decay = np.exp(m * s)
+        x2 = (d * s) ** 2
+        S, C = decay * s * (1 + x2 / 6 + x2 * x2 / 120), decay * (1 + x2 / 2 + x2 * x2 / 24)
+    else:  # distinct real poles m +- d, both negative for positive gains
+        d = np.sqrt(d2)
+        fast, slow = np.exp((m - d) * s), np.exp((m + d) * s)
+        S, C = (slow - fast) / (2 * d), (slow + fast) / 2
+    phi, phi_d = S, m * S + C
+    phi_dd = -k1 * phi_d - k0 * phi
+    b = e_dot0 + k1 * e0
+    e = e0 * phi_d + b * phi
+    ed = e0 * phi_dd + b * phi_d
     edd = -k1 * ed - k0 * e
     return np.stack([e, ed, edd]).reshape((3,) + t.shape)
 

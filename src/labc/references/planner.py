@@ -31,7 +31,7 @@ from .base import MAX_ORDER, Reference, _check_order
 from .expression import T as TIME
 
 #: Relative regularisation of the planned sacrificed variable: eps = this * max |xi1_ref''|.
-PLAN_EPSILON_FRACTION = 2e-2
+PLAN_EPSILON_FRACTION = 0.3
 #: Floor of the suggested regularisation (a plan that does not move at all).
 MIN_EPSILON = 1e-12
 #: Excursion amplitudes tried, in units of sqrt(|xi3(0)| + T |xi3'(0)|).
@@ -39,7 +39,11 @@ EXCURSION_FACTORS = (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 2.0, -2.0)
 
 
 class TruncatedPolynomial(Reference):
-    """A polynomial for t < T and zero for t >= T (continuous when it vanishes at T).
+    """A polynomial in s = t / scale for t < T, and zero for t >= T.
+
+    The scaled variable keeps the evaluation well conditioned: with ``scale = T`` the
+    coefficients multiply powers of s in [0, 1], instead of powers of t up to T^14 whose
+    cancellation near t = T would leave rounding noise in the reference.
 
     ``coefficients`` may carry leading batch axes, shape ``(..., m)``: then
     :meth:`derivatives` returns shape ``(order + 1,) + batch + shape(t)``, one reference per
@@ -51,24 +55,30 @@ class TruncatedPolynomial(Reference):
         Ascending polynomial coefficients.
     horizon : float
         The time T after which the reference is zero.
+    scale : float
+        Time unit of the polynomial variable, s = t / scale (default 1: a polynomial in t).
     """
 
-    __slots__ = ("coefficients", "horizon", "_ders")
+    __slots__ = ("coefficients", "horizon", "scale", "_ders")
 
-    def __init__(self, coefficients: ArrayLike, horizon: float) -> None:
+    def __init__(self, coefficients: ArrayLike, horizon: float, scale: float = 1.0) -> None:
         coeffs = np.array(coefficients, dtype=np.float64)
         if coeffs.ndim == 0 or coeffs.shape[-1] == 0 or not np.all(np.isfinite(coeffs)):
             raise ValueError("TruncatedPolynomial needs finite coefficients of shape (..., m), m >= 1")
         if not float(horizon) > 0:
             raise ValueError(f"horizon must be > 0, got {horizon!r}")
+        if not float(scale) > 0:
+            raise ValueError(f"scale must be > 0, got {scale!r}")
         coeffs.setflags(write=False)
         self._set("coefficients", coeffs)
         self._set("horizon", float(horizon))
+        self._set("scale", float(scale))
         ders = [coeffs]
         for _ in range(MAX_ORDER):
             c = ders[-1]
             ders.append(c[..., 1:] * np.arange(1, c.shape[-1]) if c.shape[-1] > 1 else np.zeros_like(c))
-        self._set("_ders", tuple(ders))
+        # d^k/dt^k = scale^-k d^k/ds^k
+        self._set("_ders", tuple(d / float(scale) ** k for k, d in enumerate(ders)))
 
     def derivatives(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
         order = _check_order(order)
@@ -80,26 +90,28 @@ class TruncatedPolynomial(Reference):
 
     def _fill(self, t: np.ndarray, order: int, out: np.ndarray) -> None:
         inside = t < self.horizon
+        s = t / self.scale
         tail = (1,) * t.ndim  # batch axes first, then the axes of t
         for k in range(order + 1):
             c = self._ders[k]
             acc = np.zeros(c.shape[:-1] + t.shape) + c[..., -1].reshape(c.shape[:-1] + tail)
             for j in range(c.shape[-1] - 2, -1, -1):  # Horner
-                acc = acc * t + c[..., j].reshape(c.shape[:-1] + tail)
+                acc = acc * s + c[..., j].reshape(c.shape[:-1] + tail)
             out[k] = np.where(inside, acc, 0.0)
 
     def to_sympy(self) -> sympy.Expr:
         if self.coefficients.ndim != 1:
             raise ValueError("to_sympy needs a single (not batched) polynomial")
-        poly = sympy.Add(*(sympy.Float(float(c)) * TIME**k for k, c in enumerate(self.coefficients)))
+        s = TIME / sympy.Float(self.scale)
+        poly = sympy.Add(*(sympy.Float(float(c)) * s**k for k, c in enumerate(self.coefficients)))
         return sympy.Piecewise((poly, TIME < self.horizon), (sympy.Integer(0), True))
 
     def member(self, index: int) -> "TruncatedPolynomial":
         """One member of a batched polynomial."""
-        return TruncatedPolynomial(self.coefficients[index], self.horizon)
+        return TruncatedPolynomial(self.coefficients[index], self.horizon, self.scale)
 
     def _init_args(self) -> tuple[Any, ...]:
-        return (self.coefficients.tolist(), self.horizon)
+        return (self.coefficients.tolist(), self.horizon, self.scale)
 
     def __repr__(self) -> str:
         return f"TruncatedPolynomial(degree {self.coefficients.shape[-1] - 1}, horizon={self.horizon:g})"
@@ -211,7 +223,9 @@ def plan_rest_to_rest(xi0: ArrayLike, xi_dot0: ArrayLike, horizon: float,
     batch = np.broadcast_shapes(x_all.shape, v_all.shape)[:-1]
     x_all = np.broadcast_to(x_all, batch + (3,)).reshape(-1, 3)
     v_all = np.broadcast_to(v_all, batch + (3,)).reshape(-1, 3)
-    grid = np.linspace(0.0, T, 401)
+    # Plan in s = t / T on [0, 1]: velocities scale by T, and xi3'' = xi2 xi1'' is unchanged
+    # (both sides scale by T^-2), so the plan in s is the plan in t.
+    grid = np.linspace(0.0, 1.0, 401)
     coeffs: list[list[np.ndarray]] = [[], [], []]
     chosen, eps = [], []
     for x, v in zip(x_all, v_all):
@@ -219,7 +233,7 @@ def plan_rest_to_rest(xi0: ArrayLike, xi_dot0: ArrayLike, horizon: float,
         amplitudes = [excursion] if excursion is not None else [f * scale for f in EXCURSION_FACTORS]
         best = None
         for A in amplitudes:
-            plan = _plan_one(x, v, T, float(A))
+            plan = _plan_one(x, v * T, 1.0, float(A))
             if plan is None:
                 continue
             cost = max(abs(float(A)), float(np.abs(npoly.polyval(grid, plan[1])).max()))
@@ -234,7 +248,7 @@ def plan_rest_to_rest(xi0: ArrayLike, xi_dot0: ArrayLike, horizon: float,
         for store, c in zip(coeffs, plan):
             store.append(c)
         chosen.append(A)
-        peak_u1 = float(np.abs(npoly.polyval(grid, npoly.polyder(plan[0], 2))).max())
+        peak_u1 = float(np.abs(npoly.polyval(grid, npoly.polyder(plan[0], 2))).max()) / T**2
         eps.append(max(PLAN_EPSILON_FRACTION * peak_u1, MIN_EPSILON))
 
     def stack(items: list[np.ndarray]) -> np.ndarray:
@@ -244,6 +258,6 @@ def plan_rest_to_rest(xi0: ArrayLike, xi_dot0: ArrayLike, horizon: float,
             out[i, : len(c)] = c
         return out.reshape(batch + (width,))
 
-    refs = [TruncatedPolynomial(stack(c), T) for c in coeffs]
+    refs = [TruncatedPolynomial(stack(c), T, scale=T) for c in coeffs]
     return RestToRestPlan(xi1=refs[0], xi2=refs[1], xi3=refs[2], horizon=T,
                           excursion=np.array(chosen).reshape(batch), epsilon=np.array(eps).reshape(batch))
