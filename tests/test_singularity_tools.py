@@ -100,7 +100,7 @@ def test_design_round_trips():
 def test_no_crossing_free_gains_for_rest_to_rest_positioning(capsys):
     found = search_crossing_free_gains(labc.load_scenario("paper-positioning"))
     assert not found.found and "rest-to-rest" in found.reason
-    assert main(["design", "--search", "paper-positioning"]) == 0
+    assert main(["design", "--search", "paper-positioning"]) == 1
     assert "none found" in capsys.readouterr().out
 
 
@@ -113,11 +113,13 @@ def test_found_gains_remove_the_singularity():
     sc = labc.scenario_from_dict(data)
     assert labc.simulate(sc).status == "singular"
     found = search_crossing_free_gains(sc)
-    assert found.found
+    assert found.found and found.gains != sc.gains
     fixed = labc.scenario_from_dict({**data, "gains": found.gains.as_dict()})
     assert predict(fixed).d_zero_crossings == []
     res = labc.simulate(fixed)
     assert res.status == "completed" and res.summary["final_abs_e1"] < 1e-3
+    # gains that already qualify are kept
+    assert search_crossing_free_gains(fixed).gains == fixed.gains
 
 
 # --- planner -----------------------------------------------------------------------------

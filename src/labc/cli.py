@@ -147,6 +147,7 @@ def design(poles: str | None, wn: float | None, zeta: float | None, gain_pair: s
 
     Each error equation is e'' + k1 e' + k0 e = 0 with s^2 + k1 s + k0 = (s - p1)(s - p2)
     = s^2 + 2 zeta wn s + wn^2. Give exactly one of --poles, --wn/--zeta, --gains, --search.
+    A --search that finds no gains exits with code 1.
     """
     from labc.analysis import design as gd
 
@@ -170,7 +171,7 @@ def design(poles: str | None, wn: float | None, zeta: float | None, gain_pair: s
             found = gd.search_crossing_free_gains(labc.load_scenario(search_scenario))
             if not found.found:
                 click.echo(f"none found: {found.reason}")
-                return
+                sys.exit(EXIT_FAILURE)
             click.echo(f"# {found.reason}\n[gains]")
             for name, value in found.gains.as_dict().items():
                 click.echo(f"{name} = {value:.6g}")
@@ -203,7 +204,8 @@ def _print_prediction(sc, pred) -> None:
 
     law = {"ratio": "the paper's xi2_ez = N/D", "damped": f"damped, eps = {sc.law.epsilon:g}",
            "planned": f"planned references, eps = {sc.law.epsilon:.3g}"}[sc.law.sacrificed]
-    click.echo(f"{sc.name}: {sc.controller}, law: {law}, horizon {sc.duration:g} s")
+    plan = f", plan horizon {sc.plan['horizon']:g} s" if sc.plan is not None else ""
+    click.echo(f"{sc.name}: {sc.controller}, law: {law}, duration {sc.duration:g} s{plan}")
     click.echo("error equation        poles                       wn (rad/s)  zeta")
     for i, label in ((1, "e1 (19)"), (2, "e2 (21)"), (3, "e3 (24)")):
         k0, k1 = getattr(sc.gains, f"k{i}0"), getattr(sc.gains, f"k{i}1")
@@ -251,8 +253,8 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
 
     The [study] table of the scenario gives the distribution (uniform box) and the
     variants: paper (xi2_ez = N/D), damped (N D / (D^2 + eps^2)), planned (tracking an
-    admissible rest-to-rest plan). Prints the table (fraction converged and singular, peak
-    |u1| and |u2|, settling time) and writes study.md, study.json, runs.csv and histograms.
+    admissible rest-to-rest plan). Prints the table (fraction converged, fraction stopped at
+    a singularity or by a diverging xi2_ez, peak |u1| and |u2|, settling time) and writes study.md, study.json, runs.csv and histograms.
     """
     from tqdm import tqdm
 
@@ -329,6 +331,8 @@ def _print_summary(result) -> None:
     sec = lambda v: "n/a" if v is None else f"{v:.4g} s"  # noqa: E731
     click.echo(f"  settling (|e| < {s['settling_tolerance']:g}): e1 {sec(s['settling_time_e1'])}, "
                f"e2 {sec(s['settling_time_e2'])}, e3 {sec(s['settling_time_e3'])}")
+    if "settling_time_origin" in s:
+        click.echo(f"  at the origin (all |xi_i| < {s['settling_tolerance']:g}) from {sec(s['settling_time_origin'])}")
     click.echo(f"  peak |u1| = {g(s['peak_abs_u1'])}, |u2| = {g(s['peak_abs_u2'])}, |xi2_ez| = {g(s['peak_abs_xi2_ez'])}; "
                f"min |D| = {g(s['min_abs_D'])}; D zero crossings: {s['d_crossings']} "
                f"({s['singular_crossings']} singular)")

@@ -137,7 +137,9 @@ class Scenario:
         data = self.to_dict()
         data["simulation"].update(changes)
         data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
-        return scenario_from_dict(data, source=self.source)
+        # Errors in the changed keys come from the caller (a command-line option), not the file.
+        names = ", ".join(f"simulation.{k}" for k in changes)
+        return scenario_from_dict(data, source=f"{self.source} with options {names}")
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario as plain data (every default filled in)."""
@@ -429,7 +431,9 @@ def _build_references(scenario: Scenario) -> tuple[Reference, Reference | None, 
         try:
             xi3 = admissible_xi3(xi1, xi2, c0, c1)
         except ExpressionError as exc:
-            raise _fail(scenario.source, "reference.xi2", str(exc), "give reference.xi3 explicitly") from None
+            reason = str(exc).split("; give [reference] xi3 explicitly")[0]
+            raise _fail(scenario.source, "reference (xi3 built from xi1 and xi2)", reason,
+                        "check xi1 and xi2 at t = 0, or give reference.xi3 explicitly") from None
     return xi1, xi2, xi3
 
 

@@ -98,10 +98,10 @@ def search_crossing_free_gains(
     """Search xi1 gains (k10, k11) for which D has no zero crossing on [0, duration] and e1 converges.
 
     Only k10, k11 enter D (eq. (19) is closed by u1 = D alone), so the search is over the e1
-    equation's (wn, zeta) on a log/linear grid. Among the admissible gains it returns those
-    that keep D farthest from zero (largest min abs(D): xi2_ez = N/D and u2 ~ 1/D^3 stay
-    smallest), with e3 gains kept if the pole ordering of Remarks 3/6 holds and otherwise
-    scaled to be twice as fast.
+    equation's (wn, zeta) on a log/linear grid. The scenario's own gains are returned when
+    they qualify. Otherwise, among the gains whose min abs(D) is at least half the best
+    (xi2_ez = N/D and u2 ~ 1/D^3 stay moderate), it returns the fastest e1, with e3 gains
+    kept if the pole ordering of Remarks 3/6 holds and otherwise scaled to be twice as fast.
 
     Parameters
     ----------
@@ -136,31 +136,42 @@ def search_crossing_free_gains(
     r1 = ref1.derivatives(t, 2)
     r0 = ref1.derivatives(0.0, 1)
     e0, ed0 = r0[0] - scenario.xi0[0], r0[1] - scenario.xi_dot0[0]
-    best: tuple[float, float, float] | None = None
-    count = 0
+
+    def margin(k0: float, k1: float) -> float | None:
+        """min abs(D) on the horizon if D keeps its sign and e1 converges, else None."""
+        e = error_solution(k0, k1, e0, ed0, t)
+        D = r1[2] + k1 * e[1] + k0 * e[0]
+        signs = np.sign(D[D != 0])
+        if (len(signs) and np.any(signs != signs[0])) or abs(e[0][-1]) >= tolerance or abs(e[1][-1]) >= tolerance:
+            return None
+        return float(np.min(np.abs(D)))
+
+    current = margin(scenario.gains.k10, scenario.gains.k11)
+    if current is not None:
+        return GainSearch(True, scenario.gains, "the scenario's own gains already qualify (no crossing of D, "
+                          f"e1 converged; min abs(D) = {current:.3g})", 1)
+    candidates = []
     for wn in np.geomspace(*wn_range, samples):
         for zeta in np.linspace(*zeta_range, samples):
             k0, k1 = gains_from_frequency(wn, zeta)
-            e = error_solution(k0, k1, e0, ed0, t)
-            D = r1[2] + k1 * e[1] + k0 * e[0]
-            signs = np.sign(D[D != 0])
-            if len(signs) and np.any(signs != signs[0]):
-                continue
-            if abs(e[0][-1]) >= tolerance or abs(e[1][-1]) >= tolerance:
-                continue
-            count += 1
-            margin = float(np.min(np.abs(D)))  # distance from the singularity
-            if best is None or margin > best[0]:
-                best = (margin, k0, k1)
-    if best is None:
+            m = margin(k0, k1)
+            if m is not None:
+                rate = min(-p.real for p in poles_from_gains(k0, k1))
+                candidates.append((m, rate, k0, k1))
+    count = len(candidates)
+    if not candidates:
         return GainSearch(False, None, (
             f"no (wn, zeta) in [{wn_range[0]:g}, {wn_range[1]:g}] x [{zeta_range[0]:g}, {zeta_range[1]:g}] "
             f"gives a D without zero crossing on [0, {T:g}] s and abs(e1), abs(e1') < {tolerance:g} at the end"), 0)
-    _, k10, k11 = best
+    # The fastest e1 among the gains that keep D at least half as far from zero as the best do:
+    # fast convergence without trading away the distance from the singularity.
+    best_margin = max(c[0] for c in candidates)
+    best = max((c for c in candidates if c[0] >= 0.5 * best_margin), key=lambda c: c[1])
+    _, _, k10, k11 = best
     gains = dataclasses.replace(scenario.gains, k10=k10, k11=k11)
     if not pole_ordering_holds(gains):
         slow1 = max(p.real for p in gains.poles(1))
         factor = 2.0 * slow1 / max(p.real for p in scenario.gains.poles(3))
         gains = dataclasses.replace(gains, k30=scenario.gains.k30 * factor**2, k31=scenario.gains.k31 * factor)
-    return GainSearch(True, gains, f"{count} of {samples * samples} grid gains qualify; returned: the largest min abs(D) = {best[0]:.3g}",
-                      count)
+    return GainSearch(True, gains, f"{count} of {samples * samples} grid gains qualify; returned: the fastest e1 "
+                      f"(decay rate {best[1]:.3g} 1/s) with min abs(D) = {best[0]:.3g} (best {best_margin:.3g})", count)

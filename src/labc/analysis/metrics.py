@@ -51,6 +51,10 @@ def summary_metrics(result: Any) -> dict[str, Any]:
     for name in ("e1", "e2", "e3"):
         out[f"final_abs_{name}"] = float(abs(s[name][-1])) if np.isfinite(s[name][-1]) else None
         out[f"settling_time_{name}"] = settling_time(t, s[name]) if result.completed else None
+    if result.scenario.get("controller") == "positioning":
+        # Against the target (the origin), not the references (which a [plan] makes non-zero).
+        worst = np.max(np.abs(np.stack([s["xi1"], s["xi2"], s["xi3"]])), axis=0)
+        out["settling_time_origin"] = settling_time(t, worst) if result.completed else None
     for name in ("u1", "u2", "xi2_ez"):
         out[f"peak_abs_{name}"] = peak(name)
     out["min_abs_D"] = float(np.nanmin(np.abs(s["D"]))) if np.any(np.isfinite(s["D"])) else None

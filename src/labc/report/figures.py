@@ -59,6 +59,7 @@ def line_figure(
     logy: bool = False,
     note: str | None = None,
     formats: Sequence[str] = ("png", "pdf"),
+    legend_loc: str = "best",
 ) -> list[Path]:
     """Draw curves on one pair of axes and save them as ``path_stem.<format>``.
 
@@ -76,6 +77,8 @@ def line_figure(
         A short second title line (e.g. "sampled, T0 = 0.1 s").
     formats : sequence of str
         File formats to write.
+    legend_loc : str
+        Matplotlib legend location.
 
     Returns
     -------
@@ -95,11 +98,12 @@ def line_figure(
         if logy:
             ax.set_yscale("log")
         if not logy:
-            ax.ticklabel_format(axis="y", useOffset=False)  # a constant u1 = 1e-4 must not read as noise
+            # No offset (a constant u1 = 1e-4 must not read as noise); small values as x 10^k.
+            ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4), useOffset=False, useMathText=True)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         if any(c.label for c in curves):
-            ax.legend(loc="best", framealpha=0.85)
+            ax.legend(loc=legend_loc, framealpha=0.85)
         return _save(fig, ax, path_stem, title, note, formats)
 
 

@@ -148,7 +148,7 @@ def _paper_figures(fig_dir: Path, data_dir: Path, trk: Result, pos: Result, form
                      [Curve(t, s["xi1"], "$\\xi_1$"), Curve(t, s["xi1_ref"], "$\\xi_{1,ref}$", RED, "--")],
                      formats, xlabel=xl, ylabel="$\\xi_1$", title="Figure 1: trajectory tracking of $\\xi_1$")
     files += _figure(fig_dir, data_dir, "fig02_tracking_xi2",
-                     [Curve(t, s["xi2"], "$\\xi_2$"), Curve(t, s["xi2_ez"], "$\\xi_{2,ez}$", GREEN),
+                     [Curve(t, s["xi2_ez"], "$\\xi_{2,ez}$", GREEN), Curve(t, s["xi2"], "$\\xi_2$"),
                       Curve(t, s["xi2_ref"], "$\\xi_{2,ref}$", RED, "--")],
                      formats, xlabel=xl, ylabel="$\\xi_2$", title="Figure 2: trajectory tracking of $\\xi_2$")
     files += _figure(fig_dir, data_dir, "fig03_tracking_xi3",
@@ -168,7 +168,7 @@ def _paper_figures(fig_dir: Path, data_dir: Path, trk: Result, pos: Result, form
     files += _figure(fig_dir, data_dir, "fig08_positioning_u1", [Curve(T, p["u1"], "$u_1$", drawstyle="steps-post")],
                      formats, xlabel=xl, ylabel="$u_1$", title="Figure 8: control action $u_1$", note=note)
     files += _figure(fig_dir, data_dir, "fig09_positioning_xi2",
-                     [Curve(T, p["xi2"], "$\\xi_2$", BLUE), Curve(T, p["xi2_ez"], "$\\xi_{2,ez}$", ORANGE)], formats,
+                     [Curve(T, p["xi2_ez"], "$\\xi_{2,ez}$", ORANGE), Curve(T, p["xi2"], "$\\xi_2$", BLUE)], formats,
                      xlabel=xl, ylabel="$\\xi_2$", title="Figure 9: trajectory of $\\xi_2$ and $\\xi_{2,ez}$",
                      note=note)
     files += _figure(fig_dir, data_dir, "fig10_positioning_u2", [Curve(T, p["u2"], "$u_2$", drawstyle="steps-post")],
@@ -190,7 +190,7 @@ def _singularity_figures(fig_dir: Path, data_dir: Path, cont: Result, sweep: dic
     files = _figure(
         fig_dir, data_dir, "fig11_spike_height_vs_T0", curves,
         formats, x_name="T0", xlabel="sample time $T_0$ (s)", ylabel="spike height, max $|u_2|$",
-        logx=True, logy=True, title="Figure 11 (extra): u2 spike against $T_0$",
+        logx=True, logy=True, title="Figure 11 (extra): u2 spike against $T_0$", legend_loc="upper right",
         note="positioning test, first zero crossing of D",
     )
     t = cont.t
@@ -202,7 +202,7 @@ def _singularity_figures(fig_dir: Path, data_dir: Path, cont: Result, sweep: dic
          Curve(t, np.abs(cont["N"]), "$|N|$", GREEN, ":")],
         formats, xlabel="time t (s)", ylabel="magnitude", logy=True,
         title="Figure 12 (extra): continuous positioning test",
-        note=f"D crosses zero at t = {crossing:.4f} s, N != 0: stopped",
+        note=f"D crosses zero at t = {crossing:.4f} s, N \u2260 0: stopped",
     )
     return files
 

@@ -114,18 +114,32 @@ def package_version() -> str:
         return "unknown"
 
 
-@lru_cache(maxsize=1)
-def git_revision() -> str | None:
-    """Git commit of the source tree labc runs from, when it runs from a checkout."""
-    here = Path(__file__).resolve().parent
+def _git(args: list[str], cwd: Path) -> str | None:
     try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, timeout=5, check=False
-        )
+        out = subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, timeout=5, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
-    rev = out.stdout.strip()
-    return rev if out.returncode == 0 and len(rev) == 40 else None
+    return out.stdout.strip() if out.returncode == 0 else None
+
+
+@lru_cache(maxsize=1)
+def git_revision() -> str | None:
+    """Git commit labc runs from: its source tree (editable install), or else the working
+    folder when that is a checkout of labc (``pip install .`` from a clone). None otherwise."""
+    for folder in (Path(__file__).resolve().parent, Path.cwd()):
+        top = _git(["rev-parse", "--show-toplevel"], folder)
+        if top is None:
+            continue
+        pyproject = Path(top) / "pyproject.toml"
+        try:
+            is_labc = 'name = "labc"' in pyproject.read_text(encoding="utf-8")
+        except OSError:
+            is_labc = False
+        rev = _git(["rev-parse", "HEAD"], folder) if is_labc else None
+        if rev is not None and len(rev) == 40:
+            dirty = _git(["status", "--porcelain", "--untracked-files=no"], folder)
+            return rev + ("-dirty" if dirty else "")
+    return None
 
 
 def run_metadata(simulator: dict[str, Any]) -> dict[str, Any]:
@@ -161,3 +175,26 @@ def finish_result(scenario, signals: dict[str, np.ndarray], simulator: dict[str,
     )
     result.summary = summary_metrics(result)
     return result
+
+
+def crossing_between(t0: float, t1: float, d0: float, d1: float, n0: float, n1: float) -> dict[str, Any]:
+    """A sign change of D between two times, by linear interpolation.
+
+    It is singular when N keeps its (non-zero) sign over the interval, removable when N
+    changes sign (or vanishes) with D.
+    """
+    frac = d0 / (d0 - d1) if d0 != d1 else 0.0
+    return {"time": float(t0 + frac * (t1 - t0)), "N": float(n0 + frac * (n1 - n0)),
+            "singular": bool(np.sign(n0) == np.sign(n1) and n0 != 0)}
+
+
+def crossings_on_grid(t: np.ndarray, D: np.ndarray, N: np.ndarray, noise: float = 1e-12) -> list[dict[str, Any]]:
+    """Every sign change of D on an output grid (values below ``noise`` x max abs(D) ignored)."""
+    finite = np.isfinite(D)
+    scale = float(np.max(np.abs(D[finite]))) if finite.any() else 0.0
+    keep = np.flatnonzero(finite & (np.abs(D) > noise * scale))
+    out = []
+    for a, b in zip(keep[:-1], keep[1:]):
+        if np.sign(D[a]) != np.sign(D[b]):
+            out.append(crossing_between(t[a], t[b], D[a], D[b], N[a], N[b]))
+    return out

@@ -9,7 +9,7 @@ from scipy.integrate import solve_ivp
 from labc.errors import SimulationError
 from labc.plants import chained_form_rhs
 from labc.scenario import Scenario
-from labc.simulate.common import ClosedLoop, finish_result, output_signals
+from labc.simulate.common import ClosedLoop, crossings_on_grid, finish_result, output_signals
 from labc.simulate.result import Result, Singularity
 from labc.simulate.singularity import locate_d_crossing
 
@@ -93,7 +93,10 @@ def simulate_continuous(scenario: Scenario, times: np.ndarray | None = None) -> 
     law = loop.control(t_out, states)
     signals = output_signals(loop, t_out, states, u1=law.u1, u2=law.u2, D=law.D, N=law.N, xi2_ez=law.xi2_ez,
                              r1=r1, r3=r3)
-    crossings = [] if singularity is None else [{"time": singularity.time, "N": singularity.N, "singular": True}]
+    stop = len(t_out) - 1 if singularity is not None else len(t_out)  # the stop row is not a crossing
+    crossings = crossings_on_grid(t_out[:stop], law.D[:stop], law.N[:stop])
+    if singularity is not None:
+        crossings.append({"time": singularity.time, "N": singularity.N, "singular": True})
     return finish_result(scenario, signals, {"kind": "continuous", "method": sim.method, "rtol": sim.rtol,
                                              "atol": sim.atol}, singularity, crossings)
 

@@ -19,7 +19,7 @@ import numpy as np
 from labc.controllers import second_input
 from labc.plants import zero_order_hold_step
 from labc.scenario import Scenario
-from labc.simulate.common import ClosedLoop, finish_result, output_signals
+from labc.simulate.common import ClosedLoop, crossing_between, finish_result, output_signals
 from labc.simulate.result import Result, Singularity
 from labc.simulate.singularity import locate_d_crossing
 
@@ -76,7 +76,8 @@ def simulate_sampled(scenario: Scenario) -> Result:
         u2 = float(second_input(x, z, zd, zdd, gains, scenario.law.u2_max))
         cols["u1"][k], cols["u2"][k], cols["D"][k], cols["N"][k], cols["xi2_ez"][k] = u1, u2, sv.D, sv.N, z
         if k > 0 and np.sign(cols["D"][k]) != np.sign(cols["D"][k - 1]):
-            crossing = _crossing(t, cols, k)
+            crossing = crossing_between(t[k - 1], t[k], cols["D"][k - 1], cols["D"][k], cols["N"][k - 1],
+                                        cols["N"][k])
             crossings.append(crossing)
             if crossing["singular"] and sim.on_singularity == "stop" and singularity is None:
                 singularity = _singularity(t[k - 1], states[k - 1], cols, k - 1, crossing["time"])
@@ -97,16 +98,6 @@ def simulate_sampled(scenario: Scenario) -> Result:
     simulator = {"kind": "sampled", "sample_time": T0, "derivatives": sim.derivatives,
                  "plant_integration": "exact zero-order-hold flow"}
     return finish_result(scenario, signals, simulator, singularity, crossings)
-
-
-def _crossing(t: np.ndarray, cols: dict[str, np.ndarray], k: int) -> dict:
-    """Linear interpolation of a sign change of D between samples k-1 and k."""
-    d0, d1 = cols["D"][k - 1], cols["D"][k]
-    n0, n1 = cols["N"][k - 1], cols["N"][k]
-    frac = d0 / (d0 - d1) if d0 != d1 else 0.0
-    time = float(t[k - 1] + frac * (t[k] - t[k - 1]))
-    n_at = float(n0 + frac * (n1 - n0))
-    return {"time": time, "N": n_at, "singular": bool(np.sign(n0) == np.sign(n1) and n0 != 0)}
 
 
 def _singularity(t_k: float, x: np.ndarray, cols: dict, k: int, time: float) -> Singularity:
