@@ -331,6 +331,8 @@ def _print_summary(result) -> None:
     sec = lambda v: "n/a" if v is None else f"{v:.4g} s"  # noqa: E731
     click.echo(f"  settling (|e| < {s['settling_tolerance']:g}): e1 {sec(s['settling_time_e1'])}, "
                f"e2 {sec(s['settling_time_e2'])}, e3 {sec(s['settling_time_e3'])}")
+    for note in s.get("notes", []):
+        click.echo(f"  note: {note}")
     if "settling_time_origin" in s:
         click.echo(f"  at the origin (all |xi_i| < {s['settling_tolerance']:g}) from {sec(s['settling_time_origin'])}")
     click.echo(f"  peak |u1| = {g(s['peak_abs_u1'])}, |u2| = {g(s['peak_abs_u2'])}, |xi2_ez| = {g(s['peak_abs_xi2_ez'])}; "
@@ -340,6 +342,11 @@ def _print_summary(result) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``labc`` command: one-line errors, meaningful exit codes."""
+    import warnings
+
+    # Overflow in a blowing-up closed loop is reported as a result (status, NaN), not as a
+    # flood of NumPy warnings on the terminal.
+    warnings.simplefilter("ignore", RuntimeWarning)
     try:
         cli.main(args=argv, prog_name="labc", standalone_mode=False)
     except click.exceptions.Exit as exc:

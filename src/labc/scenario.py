@@ -462,6 +462,8 @@ def load_scenario(path: str | Path) -> Scenario:
         source = f"{path_str}.toml"
     else:
         p = Path(path_str)
+        if p.is_dir():
+            raise ScenarioError(f"{path_str}: is a folder, not a scenario file; give the path of a .toml file")
         if not p.is_file():
             names = ", ".join(sorted(shipped))
             raise ScenarioError(f"{path_str}: no such file; give a TOML scenario file or a shipped name ({names})")

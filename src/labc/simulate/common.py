@@ -174,7 +174,24 @@ def finish_result(scenario, signals: dict[str, np.ndarray], simulator: dict[str,
         d_crossings=crossings,
     )
     result.summary = summary_metrics(result)
+    result.summary["notes"] = reference_notes(scenario)
     return result
+
+
+def reference_notes(scenario) -> list[str]:
+    """Warnings about the references: a given xi2_ref that is not admissible with xi1_ref, xi3_ref."""
+    ref = scenario.reference
+    if not all(k in ref for k in ("xi1", "xi2", "xi3")):
+        return []
+    x1, x2, x3 = scenario.references()
+    t = np.linspace(0.0, scenario.duration, 2001)
+    lhs, rhs = x3.derivatives(t, 2)[2], x2(t) * x1.derivatives(t, 2)[2]
+    residual = float(np.max(np.abs(lhs - rhs)))
+    scale = max(float(np.max(np.abs(lhs))), float(np.max(np.abs(rhs))), 1e-300)
+    if residual <= 1e-9 * scale:
+        return []
+    return [f"the references are not admissible: max |xi3_ref'' - xi2_ref xi1_ref''| = {residual:.3g} on the "
+            "horizon, so the errors cannot all vanish; give only one of xi2, xi3"]
 
 
 def crossing_between(t0: float, t1: float, d0: float, d1: float, n0: float, n1: float) -> dict[str, Any]:

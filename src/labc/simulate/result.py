@@ -43,6 +43,12 @@ class Singularity:
         """One line for people: when, where, why, and what to do."""
         xi = ", ".join(f"{v:.6g}" for v in self.state[:3])
         xd = ", ".join(f"{v:.6g}" for v in self.state[3:])
+        if self.D == 0.0:
+            what = ("D = N = 0: xi2_ez = N/D is undetermined" if self.N == 0.0
+                    else f"D = xi1'' is zero while N = {self.N:.3e}, so xi2_ez = N/D is infinite")
+            return (f"singularity at t = {self.time:.4f} s: {what} (the paper's Remark 2); xi = ({xi}), "
+                    f"xi_dot = ({xd}); a constant xi1 reference started on gives D = 0: give xi1_ref a non-zero "
+                    "second derivative, start off it, or use a [plan]")
         return (
             f"singularity at t = {self.time:.4f} s: D = xi1'' crosses zero while N = {self.N:.3e} does not "
             f"vanish, so xi2_ez = N/D is unbounded (the paper's Remark 2); at t = {self.detected_at:.4f} s "
