@@ -9,6 +9,7 @@ names the file, the key and the fix. Expressions are parsed by the whitelist par
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -128,8 +129,13 @@ class Scenario:
         references. Tracking with ``xi1`` and ``xi2`` given:
         ``xi3_ref`` is the admissible reference (xi3_ref'' = xi2_ref xi1_ref'').
         Tracking with ``xi1`` and ``xi3``: ``xi2_ref = xi3_ref'' / xi1_ref''`` is derived for
-        display (see :func:`xi2_reference_values`); it is returned as ``None`` there.
+        display; it is returned as ``None`` there. Built once per scenario (parsing and
+        symbolic differentiation are not repeated).
         """
+        return self._references
+
+    @functools.cached_property
+    def _references(self) -> tuple[Reference, Reference | None, Reference]:
         return _build_references(self)
 
     def with_simulation(self, **changes: Any) -> "Scenario":
@@ -169,6 +175,10 @@ class Scenario:
 
     def rest_to_rest_plan(self) -> RestToRestPlan | None:
         """The planned references of a ``[plan]`` positioning scenario (None otherwise)."""
+        return self._plan
+
+    @functools.cached_property
+    def _plan(self) -> RestToRestPlan | None:
         if self.plan is None:
             return None
         return plan_rest_to_rest(self.xi0, self.xi_dot0, self.plan["horizon"], self.plan.get("excursion"))
