@@ -202,7 +202,7 @@ def test_damped_variable_is_bounded_and_its_e3_equation_holds():
     s = res.signals
     assert np.all(np.abs(s["xi2_ez"]) <= np.abs(s["N"]) / (2 * eps) * (1 + 1e-12))
     # e3'' + k31 e3' + k30 e3 = e2 u1 + M eps^2 / (D^2 + eps^2), with e2 = xi2_ez - xi2 and M = N.
-    t, e3 = s["t"], s["e3"]
+    e3 = s["e3"]
     e3dd = -s["xi2"] * s["u1"]  # e3 = -xi3, xi3'' = xi2 u1
     lhs = e3dd + 0.95 * (-s["xi3_dot"]) + 0.95 * e3
     rhs = (s["xi2_ez"] - s["xi2"]) * s["u1"] + s["N"] * eps**2 / (s["D"] ** 2 + eps**2)

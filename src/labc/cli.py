@@ -66,7 +66,8 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, **o
     fmt_list = _formats(formats)
     sc = labc.load_scenario(scenario)
     options = {k: v for k, v in overrides.items() if v is not None}
-    result = labc.simulate(sc, **options)
+    with _time_bar(sc.duration) as advance:
+        result = labc.simulate(sc, progress=advance, **options)
     out = out_dir if out_dir is not None else Path("labc-out") / sc.name
     _make_dir(out)
     written = [result.to_csv(out / "timeseries.csv"), result.to_json(out / "result.json")]
@@ -303,6 +304,40 @@ def show(name: str) -> None:
     if name not in shipped:
         raise ScenarioError(f"{name}: no shipped scenario of that name; use one of {', '.join(sorted(shipped))}")
     click.echo(shipped[name].read_text(encoding="utf-8"), nl=False)
+
+
+class _time_bar:
+    """A progress bar over simulated time, shown on a terminal only, after a second of work."""
+
+    def __init__(self, duration: float) -> None:
+        self.duration = duration
+        self.bar = None
+        self.shown = 0.0
+
+    def __enter__(self):
+        import time
+
+        start = time.monotonic()
+        enabled = sys.stderr.isatty() or os.environ.get("LABC_PROGRESS") == "1"
+
+        def advance(t: float) -> None:
+            if not enabled or t <= self.shown:
+                return
+            if self.bar is None:
+                if time.monotonic() - start < 1.0:
+                    return
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=round(self.duration, 6), unit="s simulated", file=sys.stderr, leave=False,
+                                bar_format="{l_bar}{bar}| {n:.3g}/{total:.3g} s [{elapsed}<{remaining}]")
+            self.bar.update(min(t, self.duration) - self.shown)
+            self.shown = min(t, self.duration)
+
+        return advance
+
+    def __exit__(self, *exc) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _formats(text: str) -> list[str]:

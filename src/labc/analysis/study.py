@@ -17,7 +17,7 @@ import numpy as np
 from labc.controllers import LawOptions
 from labc.errors import ScenarioError
 from labc.references.planner import plan_rest_to_rest
-from labc.scenario import STUDY_KEYS, Scenario
+from labc.scenario import Scenario
 from labc.simulate.batch import BatchMetrics, simulate_batch
 from labc.simulate.common import ClosedLoop
 

@@ -13,7 +13,7 @@ from labc.simulate.result import COLUMNS, Result, Singularity
 from labc.simulate.sampled import simulate_sampled
 
 
-def simulate(scenario: Scenario, times: Any = None, **options: Any) -> Result:
+def simulate(scenario: Scenario, times: Any = None, progress: Any = None, **options: Any) -> Result:
     """Simulate a scenario's closed loop.
 
     Parameters
@@ -23,6 +23,8 @@ def simulate(scenario: Scenario, times: Any = None, **options: Any) -> Result:
     times : array_like, optional
         Output times of the continuous simulator (ascending, within [0, duration]);
         default: every ``simulation.output_step``. The sampled simulator outputs every sample.
+    progress : callable, optional
+        Continuous simulator: called with the integrator's time now and then.
     **options
         Overrides of the scenario's ``[simulation]`` keys, validated the same way:
         ``method``, ``rtol``, ``atol``, ``max_step``, ``output_step``, ``sample_time``,
@@ -55,7 +57,7 @@ def simulate(scenario: Scenario, times: Any = None, **options: Any) -> Result:
                 or times[0] < 0 or times[-1] > scenario.duration):
             raise ScenarioError(f"times: need ascending finite values within [0, duration = {scenario.duration:g}]; "
                                 "fix the array")
-    return simulate_continuous(scenario, times)
+    return simulate_continuous(scenario, times, progress)
 
 
 __all__ = ["COLUMNS", "Result", "Singularity", "simulate", "simulate_continuous", "simulate_sampled"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -22,7 +24,8 @@ def output_grid(duration: float, step: float) -> np.ndarray:
     return np.linspace(0.0, duration, n + 1)
 
 
-def simulate_continuous(scenario: Scenario, times: np.ndarray | None = None) -> Result:
+def simulate_continuous(scenario: Scenario, times: np.ndarray | None = None,
+                        progress: Callable[[float], None] | None = None) -> Result:
     """Integrate the continuous closed loop of a scenario.
 
     The run stops (status ``"singular"``) when ``|xi2_ez|`` reaches
@@ -38,6 +41,8 @@ def simulate_continuous(scenario: Scenario, times: np.ndarray | None = None) -> 
         Validated scenario; its ``simulation`` settings choose method and tolerances.
     times : array_like, optional
         Output times (ascending, within [0, duration]); default: every ``output_step``.
+    progress : callable, optional
+        Called with the integrator's current time now and then (for a progress bar).
 
     Returns
     -------
@@ -49,6 +54,8 @@ def simulate_continuous(scenario: Scenario, times: np.ndarray | None = None) -> 
     limit = sim.max_xi2_ez
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        if progress is not None:
+            progress(t)
         out = loop.control(t, y)
         return chained_form_rhs(y, out.u1, out.u2)
 
