@@ -106,10 +106,6 @@ class TruncatedPolynomial(Reference):
         poly = sympy.Add(*(sympy.Float(float(c)) * s**k for k, c in enumerate(self.coefficients)))
         return sympy.Piecewise((poly, TIME < self.horizon), (sympy.Integer(0), True))
 
-    def member(self, index: int) -> "TruncatedPolynomial":
-        """One member of a batched polynomial."""
-        return TruncatedPolynomial(self.coefficients[index], self.horizon, self.scale)
-
     def _init_args(self) -> tuple[Any, ...]:
         return (self.coefficients.tolist(), self.horizon, self.scale)
 

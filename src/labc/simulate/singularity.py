@@ -42,11 +42,9 @@ def locate_d_crossing(loop: ClosedLoop, t0: float, xi1: float, xi1_dot: float, t
     """
     if denominator(loop, t0, xi1, xi1_dot) == 0.0:
         return t0
-    g = loop.gains
 
     def rhs(t: float, y: np.ndarray) -> np.ndarray:
-        r1 = loop.ref1.derivatives(t, 2)
-        return np.array([y[1], r1[2] + g.k11 * (r1[1] - y[1]) + g.k10 * (r1[0] - y[0])])
+        return np.array([y[1], denominator(loop, t, y[0], y[1])])  # xi1'' = u1 = D
 
     def d_event(t: float, y: np.ndarray) -> float:
         return denominator(loop, t, y[0], y[1])
