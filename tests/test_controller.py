@@ -246,7 +246,7 @@ def test_positioning_scenario_equals_tracking_scenario_with_zero_references():
     }
     pos = labc.simulate(labc.scenario_from_dict({"name": "p", "controller": "positioning", **common}))
     trk = labc.simulate(labc.scenario_from_dict(
-        {"name": "q", "controller": "tracking", "reference": {"xi1": "0", "xi3": "0"}, **common}))
+        {"name": "q", "controller": "tracking", "reference": {"xi1": "0", "xi2": "0", "xi3": "0"}, **common}))
     assert pos.status == trk.status == "completed"
     np.testing.assert_array_equal(pos["t"], trk["t"])
     for name in ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot", "xi2_ez", "D", "N", "u1", "u2"):

@@ -141,9 +141,9 @@ def _sampled_errors(continuous_run, mode):
     for T0 in SAMPLE_TIMES:
         res = labc.simulate(labc.scenario_from_dict(BASE), sample_time=T0, derivatives=mode)
         assert res.status == "completed"
-        stride = int(round(0.02 / T0))
-        np.testing.assert_allclose(res["t"][::stride], continuous_run["t"], rtol=0, atol=1e-9)
-        errs.append(np.max(np.abs(_states(res)[::stride] - ref)))
+        # output_step = 0.02 s is honoured by the sampled engine too: one row every 0.02 / T0 samples
+        np.testing.assert_allclose(res["t"], continuous_run["t"], rtol=0, atol=1e-9)
+        errs.append(np.max(np.abs(_states(res) - ref)))
     return np.array(errs), res
 
 
@@ -154,7 +154,9 @@ def test_sampled_converges_linearly_to_continuous(continuous_run, mode):
     ratios = errs[:-1] / errs[1:]
     assert np.all((ratios > 1.7) & (ratios < 2.4)), (errs, ratios)  # first order in T0
     assert errs[-1] < (0.02 if mode == "exact" else 0.05), errs
-    # the sampled run itself: u1 = D at each sample, the plant advanced exactly with held inputs
+    # the sampled run itself, every sample: u1 = D at each, the plant advanced exactly with held inputs
+    finest = labc.simulate(labc.scenario_from_dict(BASE), sample_time=SAMPLE_TIMES[-1], derivatives=mode,
+                           output_step=SAMPLE_TIMES[-1])
     x = _states(finest)
     np.testing.assert_allclose(finest["u1"], finest["D"], rtol=1e-13, atol=0)
     T0 = SAMPLE_TIMES[-1]

@@ -22,8 +22,12 @@ def test_csv_and_json_round_trip(tmp_path, small_tracking_file):
     assert back.scenario == json.loads(json.dumps(res.scenario))
     assert back.status == res.status and back.summary == json.loads(json.dumps(res.summary))
     payload = json.loads(json_path.read_text())
-    assert set(payload) == {"scenario", "metadata", "summary", "diagnosis"}
-    assert payload["metadata"]["labc_version"] == "0.1.0"
+    assert set(payload) == {"scenario", "metadata", "summary", "diagnosis", "columns"}
+    assert payload["metadata"]["labc_version"] == labc.__version__
+    # the folder form reads the same result
+    again = labc.Result.read(tmp_path)
+    for name in COLUMNS:
+        np.testing.assert_array_equal(again[name], res[name])
     assert "git_revision" in payload["metadata"]
 
 

@@ -118,7 +118,7 @@ def test_malicious_or_unknown_expressions_are_refused(write_toml, expr, piece):
 
 def test_reference_table_rules(write_toml):
     positioning = SMALL_TRACKING.replace('controller = "tracking"', 'controller = "positioning"')
-    with pytest.raises(ScenarioError, match=r"reference: not used with controller = 'positioning'"):
+    with pytest.raises(ScenarioError, match=r"reference: not used with task = 'positioning'"):
         labc.load_scenario(write_toml(positioning))
     no_ref = SMALL_TRACKING.split("[reference]")[0] + "[simulation]\nrtol = 1e-8\n"
     with pytest.raises(ScenarioError, match=r"reference: missing"):

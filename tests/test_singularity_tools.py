@@ -21,8 +21,10 @@ from labc.analysis.prediction import predict
 from labc.cli import main
 from labc.references import T as TIME
 from labc.references.planner import plan_rest_to_rest
-from labc.simulate.batch import simulate_batch
-from labc.simulate.common import ClosedLoop
+from labc.controllers import LabcController, LawOptions
+from labc.plants import ChainedForm
+from labc.references import References
+from labc.simulate import BatchOptions, ClosedLoop, run_batch
 
 PAPER_POSITIONING_GAINS = {"k10": 0.15, "k11": 0.15, "k20": 0.45, "k21": 0.45, "k30": 0.95, "k31": 0.95}
 
@@ -177,7 +179,7 @@ def test_planned_positioning_reaches_the_origin_with_bounded_controls(xi, xi_dot
 
 
 def test_plan_table_rules():
-    with pytest.raises(labc.ScenarioError, match=r"plan: only used with controller = 'positioning'"):
+    with pytest.raises(labc.ScenarioError, match=r"plan: only used with task = 'positioning'"):
         labc.scenario_from_dict({"controller": "tracking", "duration": 5.0, "initial": {"xi": [0, 0, 0]},
                                  "gains": PAPER_POSITIONING_GAINS, "reference": {"xi1": "t", "xi3": "0"},
                                  "plan": {"horizon": 3.0}})
@@ -224,9 +226,10 @@ def test_input_limits_are_respected():
 def test_batch_rk4_matches_the_adaptive_simulator():
     states = np.array([[*x, *v] for x, v in STATES[:4]])
     plan = plan_rest_to_rest(states[:, :3], states[:, 3:], 20.0)
-    loop = ClosedLoop((plan.xi1, plan.xi2, plan.xi3), labc.Gains(**PAPER_POSITIONING_GAINS),
-                      labc.controllers.LawOptions("planned", plan.epsilon))
-    batch = simulate_batch(loop, states, 25.0, step=0.01, against_origin=True)
+    refs = References(xi1=plan.xi1, xi2=plan.xi2, xi3=plan.xi3, admissible=True, starts_on_state=True)
+    controller = LabcController(labc.Gains(**PAPER_POSITIONING_GAINS), LawOptions("planned", plan.epsilon))
+    loop = ClosedLoop(ChainedForm(), controller, refs, task="positioning")
+    batch = run_batch(loop, states, (0.0, 25.0), BatchOptions(step=0.01))
     assert batch.converged.all()
     for i, (x, v) in enumerate(STATES[:4]):
         single = labc.simulate(positioning(x, v, duration=25.0, plan={"horizon": 20.0}))
@@ -236,12 +239,14 @@ def test_batch_rk4_matches_the_adaptive_simulator():
 
 def test_batch_stops_singular_members_like_the_continuous_simulator():
     states = np.array([[1.0, 0.0, 1e-3, 0, 0, 0], [-0.5, 0.1, 0.2, 0, 0, 0]])
-    loop = ClosedLoop(labc.load_scenario("paper-positioning").references(),
-                      labc.Gains(**PAPER_POSITIONING_GAINS))
-    batch = simulate_batch(loop, states, 10.0, step=0.005)
+    loop = ClosedLoop(ChainedForm(), LabcController(labc.Gains(**PAPER_POSITIONING_GAINS)), References.zero(),
+                      task="positioning")
+    batch = run_batch(loop, states, (0.0, 10.0), BatchOptions(step=0.005))
     for i, row in enumerate(states):
         single = labc.simulate(positioning(row[:3], row[3:], duration=10.0))
-        assert abs(batch.singular_at[i] - single.singularity.detected_at) < 0.02
+        assert batch.status[i] == single.status == "singular"
+        # both stop at the zero of D the shared crossing analysis locates
+        assert abs(batch.stop_time[i] - single.singularity.time) < 1e-9
     assert not batch.converged.any()
 
 
@@ -273,8 +278,8 @@ step = 0.02
     payload = json.loads((tmp_path / "st" / "study.json").read_text())
     assert payload["samples"] == 12 and payload["seed"] == 3
     rows = (tmp_path / "st" / "runs.csv").read_text().splitlines()
-    assert len(rows) == 13
-    for name in ("hist_peak_u2", "hist_settling_time", "hist_singular_time"):
+    assert rows[0].startswith("# status codes") and len(rows) == 14
+    for name in ("hist_peak_u2", "hist_settling_time", "hist_stop_time"):
         assert (tmp_path / "st" / "figures" / f"{name}.png").exists()
     # same seed, same sample
     assert main(["study", str(path), "--samples", "12", "--seed", "3", "--out", str(tmp_path / "st2")]) == 0

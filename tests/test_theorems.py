@@ -307,9 +307,11 @@ def test_paper_positioning_is_singular_at_closed_form_zero_of_D():
     assert sing.detected_at <= sing.time + 1e-9
     assert abs(sing.detected_at - t_star) < 1e-2
     assert res.signals["t"][-1] <= sing.time + 1e-9
-    # N does not vanish at the crossing while D nearly does
-    assert abs(sing.N) > 1e3 * abs(sing.D)
-    msg = sing.message()
+    # N does not vanish at the crossing (far above its error there) while D nearly does
+    assert sing.details["verdict"] == "singular"
+    assert abs(sing.N) > 1e3 * sing.details["N_error"]
+    assert abs(sing.N) > abs(sing.D)
+    msg = sing.message
     assert isinstance(msg, str) and "\n" not in msg and msg.strip()
     found = {float(x) for x in re.findall(r"\d+\.\d{4}(?!\d)", msg)}
     candidates = {round(t_star, 4), math.floor(t_star * 1e4) / 1e4, math.ceil(t_star * 1e4) / 1e4}

@@ -1,8 +1,9 @@
-"""The ``labc`` command line: run scenarios, reproduce the paper, list and show scenarios.
+"""The ``labc`` command line: run scenarios, reproduce the paper, analyse, design, study.
 
-Exit codes: 0 success; 2 bad input (file, key, type, value or option), with a one-line
-message on stderr; 3 a detected singularity (partial outputs are still written);
-1 an integrator failure that is not a singularity.
+Exit codes (one per status of :mod:`labc.outcome`): 0 completed; 1 failed (the integrator
+gave up, or results could not be written); 2 bad input (file, key, type, value or option),
+with a one-line message on stderr; 3 singular; 4 diverged; 130 interrupted (Ctrl-C). A run
+that did not complete still writes what it computed.
 """
 
 from __future__ import annotations
@@ -14,9 +15,12 @@ from typing import Any
 
 import click
 
-from labc.errors import LabcError, ScenarioError, SimulationError
+from labc.errors import LabcError, OutputError, ScenarioError, SimulationError
+from labc.outcome import EXIT_BAD_INPUT, EXIT_CODES, Status
 
-EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT, EXIT_SINGULAR = 0, 1, 2, 3
+EXIT_OK, EXIT_FAILURE, EXIT_SINGULAR, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 3, 4, 130
+#: Largest --samples of labc study (about 3 GB of states and metrics at the top).
+MAX_STUDY_SAMPLES = 1_000_000
 
 
 def _err(text: str) -> None:
@@ -49,36 +53,46 @@ def cli() -> None:
               help="Override [simulation] derivatives: 'exact' or 'backward' (sampled controller only).")
 @click.option("--on-singularity", default=None,
               help="Override [simulation] on_singularity: 'stop' or 'continue' (sampled controller only).")
+@click.option("--divergence-bound", type=float, default=None,
+              help="Override [simulation] divergence_bound: states and inputs past it end the run as diverged.")
 @click.option("--no-figures", is_flag=True, help="Write only timeseries.csv and result.json.")
 @click.option("--format", "formats", default="png", show_default=True,
               help="Figure formats, comma separated (png, pdf, svg).")
-def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, **overrides: Any) -> None:
+@click.option("--force", is_flag=True, help="Replace the files of another run in the output folder.")
+def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, force: bool, **overrides: Any) -> None:
     """Simulate SCENARIO (a TOML file, or a shipped name such as paper-tracking).
 
     Writes OUT/timeseries.csv (one row per output time), OUT/result.json (resolved
-    scenario, metadata, summary metrics, diagnosis) and figures of xi1, xi2, xi3, u1, u2 in
-    OUT/figures. Exits 3 when a singularity (zero crossing of D = xi1'' with N != 0)
-    stops the run; the outputs up to that point are still written.
+    scenario, metadata, summary metrics, diagnosis) and figures of xi1, xi2, xi3, u1, u2
+    and of D, N, xi2_ez in OUT/figures. The exit code says how the run ended: 0
+    completed, 3 singular (a zero of D = xi1'' where N does not vanish), 4 diverged, 1
+    failed, 130 interrupted; the outputs up to that point are written in every case.
     """
     import labc
     from labc.report.figures import result_figures
+    from labc.report.output import OutputFolder, safe_folder_name
 
     fmt_list = _formats(formats)
     sc = labc.load_scenario(scenario)
     options = {k: v for k, v in overrides.items() if v is not None}
-    with _time_bar(sc.duration) as advance:
-        result = labc.simulate(sc, progress=advance, **options)
-    out = out_dir if out_dir is not None else Path("labc-out") / sc.name
-    _make_dir(out)
-    written = [result.to_csv(out / "timeseries.csv"), result.to_json(out / "result.json")]
-    if not no_figures:
-        written += result_figures(result, out / "figures", formats=fmt_list)
+    out = out_dir if out_dir is not None else Path("labc-out") / safe_folder_name(sc.name)
+    option = f"--out {out}" if out_dir is not None else f"output folder {out}"
+    with OutputFolder(out, force=force, option=option, owner=f"run {sc.name}") as folder:
+        with _time_bar(sc.duration) as advance:
+            result = labc.simulate(sc, progress=advance, **options)
+        n_figures = 0
+        if not no_figures:
+            n_figures = len(folder.write_tree(lambda staging: result_figures(result, staging / "figures",
+                                                                             formats=fmt_list)))
+        folder.write_text("timeseries.csv", result.csv_text())
+        folder.write_text("result.json", result.json_text())  # last: its presence marks a complete set
     _print_summary(result)
     click.echo(f"wrote {out / 'timeseries.csv'}, {out / 'result.json'}"
-               + ("" if no_figures else f" and {len(written) - 2} figure files in {out / 'figures'}"))
-    if result.singularity is not None:
-        _err(f"singular: {result.singularity.message()}")
-        sys.exit(EXIT_SINGULAR)
+               + ("" if no_figures else f" and {n_figures} figure files in {out / 'figures'}")
+               + (" (replacing the previous run of this scenario)" if folder.replaced and not force else ""))
+    if result.status != Status.COMPLETED:
+        _err(f"{result.status.value}: {result.message}")
+        sys.exit(EXIT_CODES[result.status])
 
 
 @cli.command()
@@ -86,7 +100,8 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, **o
               show_default=True, help="Output folder: figures/, data/ and report.md are written inside.")
 @click.option("--format", "formats", default="png,pdf", show_default=True,
               help="Figure formats, comma separated (png, pdf, svg).")
-def reproduce(out_dir: Path, formats: str) -> None:
+@click.option("--force", is_flag=True, help="Replace the files of another command in the output folder.")
+def reproduce(out_dir: Path, formats: str, force: bool) -> None:
     """Run both simulation tests of the paper and write Figures 1-10 and a report.
 
     Sec 3.1 (trajectory tracking) runs the continuous controller. Sec 3.2 (positioning)
@@ -95,16 +110,25 @@ def reproduce(out_dir: Path, formats: str) -> None:
     the u2 spike height depends on the sample time T0. OUT/report.md tables each claim of
     the paper's sec 3 beside the value measured here.
     """
+    from labc.report.output import OutputFolder
     from labc.report.reproduce import reproduce as run_reproduction
 
     fmt_list = _formats(formats)
-    _make_dir(out_dir)
-    rep = run_reproduction(out_dir, formats=fmt_list, progress=lambda line: click.echo(line, err=True))
+    made: dict[str, Any] = {}
+
+    def draw(staging: Path) -> list[Path]:
+        made["rep"] = run_reproduction(staging, formats=fmt_list, progress=lambda line: click.echo(line, err=True))
+        return [p for p in staging.rglob("*") if p.is_file()]
+
+    with OutputFolder(out_dir, force=force, option=f"--out {out_dir}", owner="reproduce") as folder:
+        files = folder.write_tree(draw, last=("report.md",))
+    rep = made["rep"]
     for name, res in rep.runs.items():
-        state = res.status if res.singularity is None else f"singular at t = {res.singularity.time:.4f} s"
+        state = res.status.value if res.stop is None else f"{res.status.value} at t = {res.stop.time:.4f} s"
         click.echo(f"{name}: {state}")
-    click.echo(f"wrote {len(rep.figures)} figure files in {out_dir / 'figures'}, data in {out_dir / 'data'}, "
-               f"report {rep.report}")
+    n_figures = sum(1 for f in files if f.parent.name == "figures")
+    click.echo(f"wrote {n_figures} figure files in {out_dir / 'figures'}, data in {out_dir / 'data'}, "
+               f"report {out_dir / 'report.md'}")
 
 
 @cli.command()
@@ -204,9 +228,9 @@ def _print_prediction(sc, pred) -> None:
     from labc.analysis.design import frequency_from_gains
 
     law = {"ratio": "the paper's xi2_ez = N/D", "damped": f"damped, eps = {sc.law.epsilon:g}",
-           "planned": f"planned references, eps = {sc.law.epsilon:.3g}"}[sc.law.sacrificed]
+           "planned": f"planned references, eps = {float(sc.law.epsilon):.3g}"}[sc.law.sacrificed]
     plan = f", plan horizon {sc.plan['horizon']:g} s" if sc.plan is not None else ""
-    click.echo(f"{sc.name}: {sc.controller}, law: {law}, duration {sc.duration:g} s{plan}")
+    click.echo(f"{sc.name}: {sc.task}, law: {law}, duration {sc.duration:g} s{plan}")
     click.echo("error equation        poles                       wn (rad/s)  zeta")
     for i, label in ((1, "e1 (19)"), (2, "e2 (21)"), (3, "e3 (24)")):
         k0, k1 = getattr(sc.gains, f"k{i}0"), getattr(sc.gains, f"k{i}1")
@@ -215,28 +239,42 @@ def _print_prediction(sc, pred) -> None:
         click.echo(f"  {label}  {', '.join(_complex(x) for x in p):28s}  {w:9.4g}  {z:6.3g}")
     click.echo("pole ordering of Remarks 3 and 6 (e1 slower than e3): "
                + ("holds" if pred.ordering_holds else "does NOT hold"))
-    n = len(pred.crossings)
+    zeros = pred.zeros
+    n = len(zeros)
+    counts = {v: sum(1 for z in zeros if z.verdict == v) for v in ("singular", "removable", "undetermined")}
+    summary = ", ".join(f"{c} {v}" for v, c in counts.items() if c)
     click.echo(f"D = xi1'' on [0, {sc.duration:g}] s: "
-               + (f"{n} zero crossing{'s' if n > 1 else ''}, first at t = {pred.crossings[0].time:.6f} s" if n
-                  else "no zero crossing")
+               + (f"{n} zero{'s' if n > 1 else ''} ({summary}), first at t = {zeros[0].time:.6f} s" if n
+                  else "no zero")
                + f"; min |D| = {pred.min_abs_D:.3g} at t = {pred.min_abs_D_time:.4g} s")
-    for c in pred.crossings[:12]:
-        kind = "singular" if c.singular else "removable (N vanishes too)"
-        n_text = "n/a" if c.N is None else f"{c.N:.3e}"
-        click.echo(f"  t = {c.time:.6f} s   N = {n_text:>10s}   {kind}")
+    for z in zeros[:12]:
+        where = f"t = {z.time:.6f} s" if z.kind != "interval" else f"t = {z.time:.4f} .. {z.end:.4f} s"
+        n_text = "n/a" if z.numerator is None else f"{z.numerator:.3e}"
+        err = "" if z.numerator_noise is None else f" (error {z.numerator_noise:.1e})"
+        click.echo(f"  {where}  {z.kind:9s} N = {n_text:>10s}{err}   {z.verdict}")
     if n > 12:
         click.echo(f"  ... {n - 12} more (labc analyze --json lists all)")
-    first = pred.first_singular
-    if first is not None and sc.law.sacrificed == "ratio" and not sc.simulation.sampled:
-        verdict = (f"SINGULAR at t = {first.time:.4f} s: the continuous run stops there (labc run exits 3). "
-                   "Remedies: labc design --search, a [plan], law.sacrificed = 'damped', or a sampled controller")
-    elif first is not None and sc.law.sacrificed == "ratio":
-        verdict = (f"the sampled controller will run through {sum(1 for c in pred.crossings if c.singular)} "
-                   "singular crossing(s) with spikes in u2")
-    elif first is not None:
-        verdict = f"D crosses zero, but xi2_ez is bounded by the {sc.law.sacrificed} rule"
+    stop = pred.stop
+    doubtful = next((z for z in zeros if z.verdict == "undetermined" and (stop is None or z.time < stop.time)), None)
+    sampled = sc.simulation.sampled
+    if pred.bounded and zeros:
+        verdict = f"D has zeros, but the {sc.law.sacrificed} rule keeps xi2_ez bounded through them: no stop"
+    elif sampled and (stop is not None or doubtful is not None):
+        action = ("stops at the first" if sc.simulation.on_singularity == "stop" else "runs through each")
+        verdict = (f"the sampled controller {action} sign change of D between samples with N away from zero "
+                   "(spikes in u2 at each)")
+    elif stop is not None and doubtful is None:
+        verdict = (f"SINGULAR at t = {stop.time:.4f} s: the continuous run stops there (labc run exits 3). Remedies: "
+                   "labc design --search, a [plan], law.sacrificed = 'damped', or a sampled controller")
+    elif doubtful is not None:
+        verdict = (f"UNDETERMINED at t = {doubtful.time:.4f} s: N = {doubtful.numerator:.3e} is within its error "
+                   f"({doubtful.numerator_noise:.1e}) of zero, so floating point cannot tell whether xi2_ez = N/D has "
+                   "a pole there; the continuous run either passes it or stops there (exit 3, verdict undetermined)"
+                   + (f"; singular at t = {stop.time:.4f} s in any case" if stop is not None else ""))
+    elif zeros:
+        verdict = "regular: every zero of D is removable (N vanishes there too); xi2_ez stays finite"
     else:
-        verdict = "regular: xi2_ez = N/D stays finite on the horizon"
+        verdict = "regular: D keeps its sign, xi2_ez = N/D stays finite on the horizon"
     click.echo(f"verdict: {verdict}")
     for note in pred.notes:
         click.echo(f"note: {note}")
@@ -249,24 +287,31 @@ def _print_prediction(sc, pred) -> None:
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Output folder. Default: labc-study/<scenario name>.")
 @click.option("--format", "formats", default="png", show_default=True, help="Figure formats, comma separated.")
-def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats: str) -> None:
+@click.option("--force", is_flag=True, help="Replace the files of another command in the output folder.")
+def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats: str, force: bool) -> None:
     """Compare law variants over many random initial states of SCENARIO.
 
     The [study] table of the scenario gives the distribution (uniform box) and the
     variants: paper (xi2_ez = N/D), damped (N D / (D^2 + eps^2)), planned (tracking an
-    admissible rest-to-rest plan). Prints the table (fraction converged, fraction stopped at
-    a singularity or by a diverging xi2_ez, peak |u1| and |u2|, settling time) and writes study.md, study.json, runs.csv and histograms.
+    admissible rest-to-rest plan). Prints the table (fractions converged, singular and
+    diverged, peak |u1| and |u2|, settling time) and writes study.md, study.json, runs.csv
+    and histograms.
     """
     from tqdm import tqdm
 
     import labc
     from labc.analysis.study import run_study
+    from labc.report.output import OutputFolder, safe_folder_name
     from labc.report.study_report import table_markdown, write_study
 
     fmt_list = _formats(formats)
+    if samples < 1 or samples > MAX_STUDY_SAMPLES:
+        raise click.BadParameter(f"{samples}: use 1 to {MAX_STUDY_SAMPLES}", param_hint="--samples")
+    if seed < 0:
+        raise click.BadParameter(f"{seed}: the seed must be >= 0", param_hint="--seed")
     sc = labc.load_scenario(scenario)
-    out = out_dir if out_dir is not None else Path("labc-study") / sc.name
-    _make_dir(out)
+    out = out_dir if out_dir is not None else Path("labc-study") / safe_folder_name(sc.name)
+    option = f"--out {out}" if out_dir is not None else f"output folder {out}"
     bars: list = []
 
     def progress(variant: str, index: int, total: int):
@@ -275,11 +320,15 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
         bars.append(bar)
         return bar.update
 
-    result = run_study(sc, samples=samples, seed=seed, progress=progress)
-    for bar in bars:
-        bar.close()
-    command = f"labc study {scenario} --samples {samples} --seed {seed}"
-    files = write_study(result, out, command, formats=fmt_list)
+    with OutputFolder(out, force=force, option=option, owner=f"study {sc.name}") as folder:
+        try:
+            result = run_study(sc, samples=samples, seed=seed, progress=progress)
+        finally:
+            for bar in bars:
+                bar.close()
+        command = f"labc study {scenario} --samples {samples} --seed {seed}"
+        files = folder.write_tree(lambda staging: write_study(result, staging, command, formats=fmt_list),
+                                  last=("study.md",))
     click.echo(table_markdown(result))
     click.echo(f"wrote {len(files)} files in {out} (study.md, study.json, runs.csv, figures/)")
 
@@ -348,35 +397,35 @@ def _formats(text: str) -> list[str]:
     return fmts
 
 
-def _make_dir(path: Path) -> None:
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise ScenarioError(f"--out {path}: cannot create the folder ({exc.strerror}); choose a writable path") from None
-
-
 def _print_summary(result) -> None:
     s = result.summary
     sim = result.metadata["simulator"]
     how = (f"sampled, T0 = {sim['sample_time']:g} s, {sim['derivatives']} derivatives" if sim["kind"] == "sampled"
            else f"continuous, {sim['method']}, rtol {sim['rtol']:g}")
     g = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
-    click.echo(f"{result.scenario['name']}: {result.status}, t = 0 .. {s['t_end']:.4g} s, {s['samples']} rows ({how})")
-    click.echo(f"  final |e1| = {g(s['final_abs_e1'])}, |e2| = {g(s['final_abs_e2'])}, |e3| = {g(s['final_abs_e3'])}")
     sec = lambda v: "n/a" if v is None else f"{v:.4g} s"  # noqa: E731
-    click.echo(f"  settling (|e| < {s['settling_tolerance']:g}): e1 {sec(s['settling_time_e1'])}, "
-               f"e2 {sec(s['settling_time_e2'])}, e3 {sec(s['settling_time_e3'])}")
-    for note in s.get("notes", []):
+    click.echo(f"{result.scenario.get('name', 'run')}: {result.status.value}, t = 0 .. {s['t_end']:.4g} s, "
+               f"{s['samples']} rows ({how})")
+    errors = [e for e in ("e1", "e2", "e3") if f"final_abs_{e}" in s]
+    if errors:
+        click.echo("  final " + ", ".join(f"|{e}| = {g(s[f'final_abs_{e}'])}" for e in errors))
+        click.echo(f"  settling (|e| within {100 * s['settling_fraction']:g} % of its peak from then on): "
+                   + ", ".join(f"{e} {sec(s[f'settling_time_{e}'])}" for e in errors))
+    if "converged" in s:
+        target = "the origin" if result.scenario.get("task") == "positioning" else "the references"
+        click.echo(f"  on {target} (every |error| < {s['tolerance']:g}) from {sec(s['settling_time'])}; "
+                   f"converged: {'yes' if s['converged'] else 'no'}")
+    peaks = [f"|{k[9:]}| = {g(v)}" for k, v in s.items() if k.startswith("peak_abs_")]
+    minima = [f"min |{k[8:]}| = {g(v)}" for k, v in s.items() if k.startswith("min_abs_")]
+    zeros = (f"zeros of D: {s['d_crossings']} ({s['singular_crossings']} singular, {s['removable_crossings']} "
+             f"removable, {s['undetermined_crossings']} undetermined)")
+    click.echo("  peak " + ", ".join(peaks) + ("; " + ", ".join(minima) if minima else "") + "; " + zeros)
+    for note in result.notes:
         click.echo(f"  note: {note}")
-    if "settling_time_origin" in s:
-        click.echo(f"  at the origin (all |xi_i| < {s['settling_tolerance']:g}) from {sec(s['settling_time_origin'])}")
-    click.echo(f"  peak |u1| = {g(s['peak_abs_u1'])}, |u2| = {g(s['peak_abs_u2'])}, |xi2_ez| = {g(s['peak_abs_xi2_ez'])}; "
-               f"min |D| = {g(s['min_abs_D'])}; D zero crossings: {s['d_crossings']} "
-               f"({s['singular_crossings']} singular)")
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``labc`` command: one-line errors, meaningful exit codes."""
+    """Entry point of the ``labc`` command: one-line errors, one exit code per outcome."""
     import warnings
 
     # Overflow in a blowing-up closed loop is reported as a result (status, NaN), not as a
@@ -389,9 +438,9 @@ def main(argv: list[str] | None = None) -> int:
     except click.exceptions.NoArgsIsHelpError as exc:
         click.echo(exc.ctx.get_help() if exc.ctx is not None else "see 'labc --help'")
         return EXIT_OK
-    except click.exceptions.Abort:
-        _err("aborted")
-        return EXIT_FAILURE
+    except (click.exceptions.Abort, KeyboardInterrupt):
+        _err("interrupted")
+        return EXIT_INTERRUPTED
     except click.ClickException as exc:
         ctx = getattr(exc, "ctx", None)
         where = f"; see '{ctx.command_path} --help'" if ctx is not None else "; see 'labc --help'"
@@ -400,15 +449,35 @@ def main(argv: list[str] | None = None) -> int:
     except ScenarioError as exc:
         _err(f"error: {exc}")
         return EXIT_BAD_INPUT
-    except SimulationError as exc:
-        _err(f"simulation failed: {exc}")
-        return EXIT_FAILURE
-    except LabcError as exc:
+    except (OutputError, SimulationError) as exc:
         _err(f"error: {exc}")
         return EXIT_FAILURE
+    except (LabcError, TypeError, ValueError) as exc:
+        if isinstance(exc, LabcError) and isinstance(exc, (TypeError, ValueError)):
+            _err(f"error: {exc}")
+            return EXIT_BAD_INPUT
+        if isinstance(exc, LabcError):
+            _err(f"error: {exc}")
+            return EXIT_FAILURE
+        return _internal(exc)
     except SystemExit as exc:
         return int(exc.code or 0)
+    except (RecursionError, MemoryError) as exc:
+        _err(f"error: the input is too large or too deeply nested to process ({type(exc).__name__}); simplify it")
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # noqa: BLE001 - the last line of defence: one line, never a traceback
+        return _internal(exc)
     return EXIT_OK
+
+
+def _internal(exc: BaseException) -> int:
+    """An error labc did not foresee: one line (set LABC_DEBUG=1 for the traceback)."""
+    if os.environ.get("LABC_DEBUG") == "1":
+        raise exc
+    text = " ".join(str(exc).split())[:200]
+    _err(f"internal error: {type(exc).__name__}: {text} (this is a bug in labc; run with LABC_DEBUG=1 for the "
+         "traceback and report it)")
+    return EXIT_FAILURE
 
 
 if __name__ == "__main__":

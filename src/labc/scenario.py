@@ -17,20 +17,29 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from labc.controllers import GAIN_NAMES, PAPER_LAW, SACRIFICED_RULES, Gains, LawOptions
-from labc.errors import ScenarioError
-from labc.references import Constant, ExpressionError, Reference, admissible_xi3, to_reference
-from labc.references.planner import RestToRestPlan, plan_rest_to_rest
+import numpy as np
 
-CONTROLLERS = ("tracking", "positioning")
+from labc.controllers import CONTROLLERS, GAIN_NAMES, PAPER_LAW, SACRIFICED_RULES, Controller, Gains, LawOptions
+from labc.errors import ScenarioError
+from labc.plants import PLANTS, Plant
+from labc.references import ExpressionError, References, admissible_xi3, to_reference
+from labc.references.planner import RestToRestPlan, plan_rest_to_rest
+from labc.outcome import DIVERGENCE_BOUND
+
+#: Tasks a scenario can give.
+TASKS = ("tracking", "positioning")
+#: Values of ``controller`` kept from the first file format: the task, with the LABC controller.
+LEGACY_CONTROLLERS = ("tracking", "positioning")
 METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 DERIVATIVE_MODES = ("exact", "backward")
 SINGULARITY_ACTIONS = ("stop", "continue")
 
 TOP_KEYS = (
-    "name", "description", "controller", "duration", "initial", "gains", "reference", "plan", "law", "limits",
-    "simulation", "study",
+    "name", "description", "task", "controller", "plant", "duration", "initial", "gains", "reference", "plan", "law",
+    "limits", "simulation", "study",
 )  # fmt: skip
+#: Points of the check of the references on the horizon (finite, xi2_ref defined).
+REFERENCE_CHECK_POINTS = 20001
 PLAN_KEYS = ("horizon", "excursion", "epsilon")
 LAW_KEYS = ("sacrificed", "epsilon")
 LIMIT_KEYS = ("u1", "u2")
@@ -48,6 +57,8 @@ SIMULATION_KEYS = (
     "derivatives",
     "on_singularity",
     "max_xi2_ez",
+    "divergence_bound",
+    "wall_time",
 )
 
 
@@ -74,7 +85,12 @@ class SimulationSettings:
     on_singularity : str
         ``"stop"`` (default) or ``"continue"`` (sampled only: run through D crossings).
     max_xi2_ez : float
-        The continuous simulator stops as singular when ``|xi2_ez| = |N/D|`` reaches this.
+        ``|xi2_ez| = |N/D|`` past this tells the continuous simulator that a pole is near;
+        next to a zero of D the run stops there as singular, elsewhere it goes on (noted).
+    divergence_bound : float
+        States and inputs past this magnitude end a run as ``diverged``.
+    wall_time : float or None
+        The continuous simulator gives up (status ``failed``) after this many seconds.
     """
 
     method: str = "DOP853"
@@ -86,6 +102,8 @@ class SimulationSettings:
     derivatives: str = "exact"
     on_singularity: str = "stop"
     max_xi2_ez: float = 1e4
+    divergence_bound: float = DIVERGENCE_BOUND
+    wall_time: float | None = None
 
     @property
     def sampled(self) -> bool:
@@ -95,7 +113,7 @@ class SimulationSettings:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario: plant initial state, controller, gains, references, settings.
+    """A validated scenario: task, plant, controller, initial state, gains, references, settings.
 
     Build one with :func:`load_scenario` (from TOML) or :func:`scenario_from_dict`.
     Reference entries are kept as given (expression strings or numbers); the
@@ -103,11 +121,11 @@ class Scenario:
     """
 
     name: str
-    controller: str
+    task: str
     duration: float
     xi0: tuple[float, float, float]
     xi_dot0: tuple[float, float, float]
-    gains: Gains
+    gains: Gains | None
     reference: dict[str, Any] = field(default_factory=dict)
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     description: str = ""
@@ -116,27 +134,38 @@ class Scenario:
     law: LawOptions = PAPER_LAW
     law_given: dict[str, Any] = field(default_factory=dict)
     study: dict[str, Any] | None = None
+    controller: str = "labc"
+    plant: dict[str, Any] = field(default_factory=lambda: {"kind": "chained"})
 
     @property
     def initial_state(self) -> tuple[float, ...]:
-        """The state at t = 0 in the package's order (xi1, xi2, xi3, xi1', xi2', xi3')."""
+        """The chained state at t = 0: (xi1, xi2, xi3, xi1', xi2', xi3')."""
         return (*self.xi0, *self.xi_dot0)
 
-    def references(self) -> tuple[Reference, Reference, Reference]:
-        """Return ``(xi1_ref, xi2_ref, xi3_ref)`` as Reference objects.
+    def references(self) -> References:
+        """The references of the task (:class:`~labc.references.References`).
 
         Positioning: all three are zero, or with a ``[plan]``, the planned rest-to-rest
-        references. Tracking with ``xi1`` and ``xi2`` given:
-        ``xi3_ref`` is the admissible reference (xi3_ref'' = xi2_ref xi1_ref'').
-        Tracking with ``xi1`` and ``xi3``: ``xi2_ref = xi3_ref'' / xi1_ref''`` is derived for
-        display; it is returned as ``None`` there. Built once per scenario (parsing and
-        symbolic differentiation are not repeated).
+        references. Tracking with ``xi1`` and ``xi2`` given: ``xi3_ref`` is the admissible
+        reference (xi3_ref'' = xi2_ref xi1_ref''). Tracking with ``xi1`` and ``xi3``:
+        ``xi2`` is None and xi2_ref = xi3_ref'' / xi1_ref'' is derived for display and e2.
+        Built once per scenario (parsing and symbolic differentiation are not repeated);
+        ``xi1, xi2, xi3 = scenario.references()`` unpacks them.
         """
         return self._references
 
     @functools.cached_property
-    def _references(self) -> tuple[Reference, Reference | None, Reference]:
+    def _references(self) -> References:
         return _build_references(self)
+
+    def build_plant(self) -> Plant:
+        """The plant of ``[plant]`` (default: the chained form)."""
+        params = {k: v for k, v in self.plant.items() if k != "kind"}
+        return PLANTS[self.plant.get("kind", "chained")](**params)
+
+    def build_controller(self) -> Controller:
+        """The controller named by ``controller``, built from this scenario's tables (with ``[limits]``)."""
+        return CONTROLLERS[self.controller](self)
 
     def with_simulation(self, **changes: Any) -> "Scenario":
         """Return a copy with some simulation settings changed (validated)."""
@@ -154,13 +183,15 @@ class Scenario:
         data: dict[str, Any] = {
             "name": self.name,
             "description": self.description,
+            "task": self.task,
             "controller": self.controller,
+            "plant": dict(self.plant),
             "duration": self.duration,
             "initial": {"xi": list(self.xi0), "xi_dot": list(self.xi_dot0)},
             "gains": self.gains.as_dict(),
             "simulation": sim,
         }
-        if self.controller == "tracking":
+        if self.task == "tracking":
             data["reference"] = dict(self.reference)
         if self.plan is not None:
             data["plan"] = dict(self.plan)
@@ -240,17 +271,19 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         With a one-line message naming the key and the fix.
     """
     _table(source, "", data, TOP_KEYS)
-    for required in ("controller", "duration", "initial", "gains"):
-        if required not in data:
-            raise _fail(source, required, "missing", f"add the key '{required}' (see docs/scenario-format.md)")
+    task, controller = _task_and_controller(source, data)
+    required = ("duration", "initial") + (("gains",) if controller == "labc" else ())
+    for key in required:
+        if key not in data:
+            raise _fail(source, key, "missing", f"add the key '{key}' (see docs/scenario-format.md)")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str):
         raise _fail(source, "name", f"expected a string, got {name!r}", 'write name = "my-run"')
     description = data.get("description", "")
     if not isinstance(description, str):
         raise _fail(source, "description", f"expected a string, got {description!r}", "write a quoted text")
-    controller = _choice(source, "controller", data["controller"], CONTROLLERS)
     duration = _number(source, "duration", data["duration"], positive=True)
+    plant = _validate_plant(source, data.get("plant", {"kind": "chained"}))
 
     initial = _table(source, "initial", data["initial"], INITIAL_KEYS)
     if "xi" not in initial:
@@ -258,7 +291,67 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     xi0 = _triple(source, "initial.xi", initial["xi"])
     xi_dot0 = _triple(source, "initial.xi_dot", initial.get("xi_dot", [0.0, 0.0, 0.0]))
 
-    gains_table = _table(source, "gains", data["gains"], GAIN_NAMES)
+    gains = _validate_gains(source, data.get("gains")) if "gains" in data or controller == "labc" else None
+    reference = _validate_reference(source, task, data.get("reference"))
+    simulation = _validate_simulation(source, data.get("simulation", {}))
+    plan = _validate_plan(source, task, data.get("plan"), duration)
+    law_given = dict(_table(source, "law", data.get("law", {}), LAW_KEYS))
+    limits = _table(source, "limits", data.get("limits", {}), LIMIT_KEYS)
+    scenario = Scenario(
+        name=name,
+        task=task,
+        duration=duration,
+        xi0=xi0,
+        xi_dot0=xi_dot0,
+        gains=gains,
+        reference=reference,
+        simulation=simulation,
+        description=description,
+        source=source,
+        plan=plan,
+        controller=controller,
+        plant=plant,
+    )
+    law = _validate_law(source, scenario, law_given, limits)
+    study = data.get("study")
+    if study is not None:
+        study = dict(_table(source, "study", study, STUDY_KEYS))
+    scenario = dataclasses.replace(scenario, law=law, law_given=law_given, study=study)
+    scenario.references()  # parse every expression now, so errors surface at load time
+    check_references(scenario)
+    return scenario
+
+
+def _task_and_controller(source: str, data: dict[str, Any]) -> tuple[str, str]:
+    """The task and the controller name; ``controller = "tracking"`` (first format) means the task with LABC."""
+    raw = data.get("controller", "labc")
+    if raw in LEGACY_CONTROLLERS:
+        task = data.get("task", raw)
+        if task != raw:
+            raise _fail(source, "task", f"{task!r} contradicts controller = {raw!r}",
+                        f"write task = {raw!r} and controller = 'labc' (or delete task)")
+        return raw, "labc"
+    controller = _choice(source, "controller", raw, tuple(CONTROLLERS) + LEGACY_CONTROLLERS)
+    if "task" not in data:
+        raise _fail(source, "task", "missing", "add task = 'tracking' or task = 'positioning'")
+    return _choice(source, "task", data["task"], TASKS), controller
+
+
+def _validate_plant(source: str, table: Any) -> dict[str, Any]:
+    if not isinstance(table, dict):
+        raise _fail(source, "plant", f"expected a table, got {type(table).__name__}", "write a [plant] table")
+    kind = _choice(source, "plant.kind", table.get("kind", "chained"), tuple(PLANTS))
+    cls = PLANTS[kind]
+    _table(source, "plant", table, ("kind",) + tuple(cls.parameters))
+    out: dict[str, Any] = {"kind": kind}
+    for key in cls.parameters:
+        if key in table:
+            out[key] = _number(source, f"plant.{key}", table[key])
+    return out
+
+
+def _validate_gains(source: str, table: Any) -> Gains:
+    gains_table = _table(source, "gains", table, GAIN_NAMES)
     values = {}
     for gname in GAIN_NAMES:
         if gname not in gains_table:
@@ -271,42 +364,16 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
                 f"{values[gname]} must be > 0",
                 "error equation s^2 + k_i1 s + k_i0 is stable only with positive gains",
             )
-    gains = Gains(**values)
-
-    reference = _validate_reference(source, controller, data.get("reference"))
-    simulation = _validate_simulation(source, data.get("simulation", {}))
-    plan = _validate_plan(source, controller, data.get("plan"), duration)
-    law_given = dict(_table(source, "law", data.get("law", {}), LAW_KEYS))
-    limits = _table(source, "limits", data.get("limits", {}), LIMIT_KEYS)
-    scenario = Scenario(
-        name=name,
-        controller=controller,
-        duration=duration,
-        xi0=xi0,
-        xi_dot0=xi_dot0,
-        gains=gains,
-        reference=reference,
-        simulation=simulation,
-        description=description,
-        source=source,
-        plan=plan,
-    )
-    law = _validate_law(source, scenario, law_given, limits)
-    study = data.get("study")
-    if study is not None:
-        study = dict(_table(source, "study", study, STUDY_KEYS))
-    scenario = dataclasses.replace(scenario, law=law, law_given=law_given, study=study)
-    scenario.references()  # parse every expression now, so errors surface at load time
-    return scenario
+    return Gains(**values)
 
 
-def _validate_plan(source: str, controller: str, table: Any, duration: float) -> dict[str, float] | None:
+def _validate_plan(source: str, task: str, table: Any, duration: float) -> dict[str, float] | None:
     if table is None:
         return None
     table = _table(source, "plan", table, PLAN_KEYS)
-    if controller != "positioning":
-        raise _fail(source, "plan", "only used with controller = 'positioning'",
-                    "delete [plan], or use controller = 'positioning'")
+    if task != "positioning":
+        raise _fail(source, "plan", "only used with task = 'positioning'",
+                    "delete [plan], or use task = 'positioning'")
     if "horizon" not in table:
         raise _fail(source, "plan.horizon", "missing", "add horizon = T, the arrival time in seconds")
     plan = {"horizon": _number(source, "plan.horizon", table["horizon"], positive=True)}
@@ -330,7 +397,7 @@ def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], limits: 
             raise _fail(source, "law.epsilon", "the paper's ratio N/D has no epsilon",
                         "delete law.epsilon, or set law.sacrificed = 'damped' or 'planned'")
     if rule == "planned":
-        if scenario.plan is None and not (scenario.controller == "tracking" and "xi2" in scenario.reference
+        if scenario.plan is None and not (scenario.task == "tracking" and "xi2" in scenario.reference
                                           and "xi3" not in scenario.reference):
             raise _fail(source, "law.sacrificed", "'planned' needs an admissible xi2 reference",
                         "add a [plan] (positioning), or give reference.xi2 without xi3 (tracking)")
@@ -344,12 +411,12 @@ def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], limits: 
     return LawOptions(sacrificed=rule, epsilon=epsilon, u1_max=u_max.get("u1"), u2_max=u_max.get("u2"))
 
 
-def _validate_reference(source: str, controller: str, table: Any) -> dict[str, Any]:
-    if controller == "positioning":
+def _validate_reference(source: str, task: str, table: Any) -> dict[str, Any]:
+    if task == "positioning":
         if table:
             raise _fail(
-                source, "reference", "not used with controller = 'positioning' (the reference is zero)",
-                "delete the [reference] table or use controller = 'tracking'",
+                source, "reference", "not used with task = 'positioning' (the reference is zero)",
+                "delete the [reference] table or use task = 'tracking'",
             )
         return {}
     if table is None:
@@ -387,7 +454,8 @@ def _validate_simulation(source: str, table: Any) -> SimulationSettings:
     kw: dict[str, Any] = {}
     if "method" in table:
         kw["method"] = _choice(source, "simulation.method", table["method"], METHODS)
-    for key in ("rtol", "atol", "max_step", "output_step", "sample_time", "max_xi2_ez"):
+    for key in ("rtol", "atol", "max_step", "output_step", "sample_time", "max_xi2_ez", "divergence_bound",
+                "wall_time"):
         if key in table:
             kw[key] = _number(source, f"simulation.{key}", table[key], positive=True)
     if kw.get("rtol", 1.0) < 1e-14:
@@ -410,41 +478,89 @@ def _validate_simulation(source: str, table: Any) -> SimulationSettings:
     return settings
 
 
-def _build_references(scenario: Scenario) -> tuple[Reference, Reference | None, Reference]:
+def _build_references(scenario: Scenario) -> References:
     if scenario.plan is not None:
         try:
             plan = scenario.rest_to_rest_plan()
         except ValueError as exc:
             raise _fail(scenario.source, "plan", str(exc), "change plan.excursion or plan.horizon") from None
-        return plan.xi1, plan.xi2, plan.xi3
-    if scenario.controller == "positioning":
-        zero = Constant(0.0)
-        return zero, zero, zero
+        return References(xi1=plan.xi1, xi2=plan.xi2, xi3=plan.xi3, admissible=True, starts_on_state=True)
+    if scenario.task == "positioning":
+        return References.zero()
     ref = scenario.reference
-    try:
-        xi1 = to_reference(ref["xi1"])
-    except ExpressionError as exc:
-        raise _fail(scenario.source, "reference.xi1", str(exc), "fix the expression") from None
-    xi2 = None
-    if "xi2" in ref:
+
+    def parsed(key: str):
         try:
-            xi2 = to_reference(ref["xi2"])
+            return to_reference(ref[key])
         except ExpressionError as exc:
-            raise _fail(scenario.source, "reference.xi2", str(exc), "fix the expression") from None
+            raise _fail(scenario.source, f"reference.{key}", str(exc), "fix the expression") from None
+
+    xi1 = parsed("xi1")
+    xi2 = parsed("xi2") if "xi2" in ref else None
     if "xi3" in ref:
-        try:
-            xi3 = to_reference(ref["xi3"])
-        except ExpressionError as exc:
-            raise _fail(scenario.source, "reference.xi3", str(exc), "fix the expression") from None
-    else:
-        c0, c1 = ref.get("xi3_initial", [0.0, 0.0])
-        try:
-            xi3 = admissible_xi3(xi1, xi2, c0, c1)
-        except ExpressionError as exc:
-            reason = str(exc).split("; give [reference] xi3 explicitly")[0]
-            raise _fail(scenario.source, "reference (xi3 built from xi1 and xi2)", reason,
-                        "check xi1 and xi2 at t = 0, or give reference.xi3 explicitly") from None
-    return xi1, xi2, xi3
+        return References(xi1=xi1, xi2=xi2, xi3=parsed("xi3"))
+    c0, c1 = ref.get("xi3_initial", [0.0, 0.0])
+    try:
+        xi3 = admissible_xi3(xi1, xi2, c0, c1)
+    except ExpressionError as exc:
+        reason = str(exc).split("; give [reference] xi3 explicitly")[0]
+        raise _fail(scenario.source, "reference (xi3 built from xi1 and xi2)", reason,
+                    "check xi1 and xi2 at t = 0, or give reference.xi3 explicitly") from None
+    return References(xi1=xi1, xi2=xi2, xi3=xi3, admissible=True)
+
+
+def check_references(scenario: Scenario, points: int = REFERENCE_CHECK_POINTS) -> None:
+    """Refuse references that are not finite on the horizon, or whose xi2_ref is undefined or enormous.
+
+    Checked on a grid of ``points`` times over [0, duration], t = 0 included. With only
+    xi1 and xi3 given, xi2_ref = xi3_ref'' / xi1_ref'' must exist: xi1_ref'' may not vanish
+    or change sign, and abs(xi2_ref) must stay below ``simulation.divergence_bound``.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the reference, the first bad time and the fix.
+    """
+    if scenario.task != "tracking":
+        return
+    refs = scenario.references()
+    t = np.linspace(0.0, scenario.duration, points)
+    values: dict[str, np.ndarray] = {}
+    for name, order in (("xi1", 4), ("xi2", 2), ("xi3", 4)):
+        ref = refs.get(name)
+        if ref is None:
+            continue
+        with np.errstate(all="ignore"):
+            d = ref.derivatives(t, order)
+        bad = ~np.all(np.isfinite(d), axis=0)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            k = int(np.flatnonzero(~np.isfinite(d[:, i]))[0])
+            what = "the value" if k == 0 else f"derivative {k}"
+            key = f"reference.{name}" if name in scenario.reference else "reference (xi3 built from xi1 and xi2)"
+            raise _fail(scenario.source, key, f"{what} is not finite at t = {t[i]:.6g} s ({d[k, i]})",
+                        "use a reference that is smooth and finite on [0, duration]")
+        values[name] = d
+    if refs.xi2 is not None:
+        return
+    d1 = values["xi1"][2]
+    sign = np.sign(d1)
+    bad = (d1 == 0) | (sign != sign[0])
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise _fail(scenario.source, "reference.xi1",
+                    f"xi1_ref'' = {d1[i]:.3g} at t = {t[i]:.6g} s, so xi2_ref = xi3_ref''/xi1_ref'' is undefined there",
+                    "give reference.xi2 instead of xi3 (xi3 is then built admissible), all three references, or an "
+                    "xi1 whose second derivative keeps one sign")
+    with np.errstate(all="ignore"):
+        xi2 = values["xi3"][2] / d1
+    peak = float(np.max(np.abs(xi2)))
+    if peak > scenario.simulation.divergence_bound:
+        i = int(np.argmax(np.abs(xi2)))
+        raise _fail(scenario.source, "reference.xi1",
+                    f"xi2_ref = xi3_ref''/xi1_ref'' reaches {peak:.3g} at t = {t[i]:.6g} s, past "
+                    f"simulation.divergence_bound = {scenario.simulation.divergence_bound:.3g}",
+                    "give reference.xi2 instead of xi3, or an xi1 whose second derivative stays away from zero")
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from labc.controllers import Gains
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover
+    from labc.controllers import Gains
 
 
-def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray, t0: float = 0.0) -> np.ndarray:
+def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray, t0: float = 0.0,
+                   magnitudes: bool = False) -> np.ndarray:
     """Solution of ``e'' + k1 e' + k0 e = 0`` with ``e(t0) = e0``, ``e'(t0) = e_dot0``.
 
     Parameters
@@ -25,11 +29,14 @@ def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray
         Times, seconds.
     t0 : float
         Initial time.
+    magnitudes : bool
+        Also return the magnitudes of the terms each value is summed from (their rounding
+        error is about eps times that).
 
     Returns
     -------
-    ndarray, shape (3,) + shape(t)
-        ``e``, ``e'`` and ``e''`` at ``t``.
+    ndarray, shape (3,) + shape(t), or (5,) + shape(t) with ``magnitudes``
+        ``e``, ``e'`` and ``e''`` at ``t`` (then the term magnitudes of ``e`` and ``e'``).
     """
     t = np.asarray(t, dtype=float)
     s = t.reshape(-1) - t0
@@ -57,10 +64,14 @@ def error_solution(k0: float, k1: float, e0: float, e_dot0: float, t: np.ndarray
     e = e0 * phi_d + b * phi
     ed = e0 * phi_dd + b * phi_d
     edd = -k1 * ed - k0 * e
-    return np.stack([e, ed, edd]).reshape((3,) + t.shape)
+    if not magnitudes:
+        return np.stack([e, ed, edd]).reshape((3,) + t.shape)
+    mag_e = abs(e0) * np.abs(phi_d) + abs(b) * np.abs(phi)
+    mag_ed = abs(e0) * np.abs(phi_dd) + abs(b) * np.abs(phi_d)
+    return np.stack([e, ed, edd, mag_e, mag_ed]).reshape((5,) + t.shape)
 
 
-def pole_ordering_holds(gains: Gains) -> bool:
+def pole_ordering_holds(gains: "Gains") -> bool:
     """Remarks 3 and 6: the e1 poles lie closer to the imaginary axis than the e3 poles.
 
     True when the slowest e1 pole has a real part strictly closer to zero than the slowest

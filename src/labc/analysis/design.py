@@ -54,8 +54,10 @@ def gains_from_frequency(wn: float, zeta: float) -> tuple[float, float]:
 
 
 def poles_from_gains(k0: float, k1: float) -> tuple[complex, complex]:
-    """Roots of ``s^2 + k1 s + k0``."""
-    r = np.roots([1.0, k1, k0]).astype(complex)
+    """Roots of ``s^2 + k1 s + k0`` (closed form: no rounding noise on repeated or real roots)."""
+    from labc.controllers.labc import quadratic_roots
+
+    r = quadratic_roots(float(k0), float(k1))
     return complex(r[0]), complex(r[1])
 
 
@@ -84,7 +86,7 @@ class GainSearch:
 
 def rest_to_rest(scenario: Scenario) -> bool:
     """True for positioning from rest in xi1 towards the origin (xi1'(0) = 0, xi1(0) != 0), without a plan."""
-    return (scenario.controller == "positioning" and scenario.plan is None and scenario.xi_dot0[0] == 0.0
+    return (scenario.task == "positioning" and scenario.plan is None and scenario.xi_dot0[0] == 0.0
             and scenario.xi0[0] != 0.0)
 
 
@@ -121,7 +123,7 @@ def search_crossing_free_gains(
         positioning this is proven impossible (docs/singularity.md).
     """
     from labc.analysis.closed_form import error_solution
-    from labc.simulate.common import ClosedLoop
+    from labc.analysis.crossings import EPS, ERROR_FACTOR, find_zeros
 
     T = scenario.duration
     if rest_to_rest(scenario):
@@ -131,18 +133,19 @@ def search_crossing_free_gains(
                 "rest-to-rest positioning: D = xi1'' must change sign before xi1 can come to rest, for any gains; "
                 f"without a crossing, abs(xi1(T)) or abs(xi1'(T)) stays above abs(xi1(0))/(1 + T) = {bound:.3g} "
                 "(proof in docs/singularity.md); use a [plan] instead"), 0)
-    ref1 = ClosedLoop.of(scenario).ref1
+    ref1 = scenario.references().xi1
     t = np.linspace(0.0, T, 4001)
     r1 = ref1.derivatives(t, 2)
+    m1 = ref1.magnitudes(t, 2)
     r0 = ref1.derivatives(0.0, 1)
     e0, ed0 = r0[0] - scenario.xi0[0], r0[1] - scenario.xi_dot0[0]
 
     def margin(k0: float, k1: float) -> float | None:
-        """min abs(D) on the horizon if D keeps its sign and e1 converges, else None."""
-        e = error_solution(k0, k1, e0, ed0, t)
+        """min abs(D) on the horizon if D has no zero (the shared crossing analysis) and e1 converges, else None."""
+        e = error_solution(k0, k1, e0, ed0, t, magnitudes=True)
         D = r1[2] + k1 * e[1] + k0 * e[0]
-        signs = np.sign(D[D != 0])
-        if (len(signs) and np.any(signs != signs[0])) or abs(e[0][-1]) >= tolerance or abs(e[1][-1]) >= tolerance:
+        noise = ERROR_FACTOR * EPS * (m1[2] + k1 * e[4] + k0 * e[3])
+        if abs(e[0][-1]) >= tolerance or abs(e[1][-1]) >= tolerance or find_zeros(t, D, noise):
             return None
         return float(np.min(np.abs(D)))
 
@@ -169,6 +172,12 @@ def search_crossing_free_gains(
     best = max((c for c in candidates if c[0] >= 0.5 * best_margin), key=lambda c: c[1])
     _, _, k10, k11 = best
     gains = dataclasses.replace(scenario.gains, k10=k10, k11=k11)
+    trial = dataclasses.replace(scenario, gains=gains)
+    zeros = trial.build_controller().denominator_trajectory(trial.references(), 0.0,
+                                                            np.array(trial.initial_state), T).zeros()
+    if zeros:  # the grid of the search missed a zero that the full analysis sees
+        return GainSearch(False, None, f"the best grid gains (k10 = {k10:.4g}, k11 = {k11:.4g}) still have a zero of D "
+                          f"at t = {zeros[0].time:.6g} s on the full scan; widen the search", count)
     if not pole_ordering_holds(gains):
         slow1 = max(p.real for p in gains.poles(1))
         factor = 2.0 * slow1 / max(p.real for p in scenario.gains.poles(3))

@@ -2,7 +2,10 @@
 
 The distribution of initial states is stated in the scenario's ``[study]`` table (uniform
 in a box); the same seeded sample is used for every variant, so the variants are compared
-on identical states. Each variant runs as one batch (:func:`labc.simulate.batch.simulate_batch`).
+on identical states. Each variant is one controller (the LABC law with its sacrificed
+variable) run as one batch (:func:`labc.simulate.batch.run_batch`); a member's status and
+metrics come from the same code as a single run's (:mod:`labc.outcome`,
+:mod:`labc.analysis.metrics`, :mod:`labc.analysis.crossings`).
 """
 
 from __future__ import annotations
@@ -14,12 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from labc.controllers import LawOptions
+from labc.controllers import LabcController, LawOptions
 from labc.errors import ScenarioError
+from labc.outcome import Status
+from labc.references import References
 from labc.references.planner import plan_rest_to_rest
 from labc.scenario import Scenario
-from labc.simulate.batch import BatchMetrics, simulate_batch
-from labc.simulate.common import ClosedLoop
+from labc.simulate.batch import BatchOptions, BatchRecord, run_batch
+from labc.simulate.loop import ClosedLoop
 
 VARIANTS = ("paper", "damped", "planned")
 
@@ -65,8 +70,8 @@ def study_settings(scenario: Scenario) -> StudySettings:
     variants = table.get("variants", list(VARIANTS))
     if not isinstance(variants, list) or not variants or any(v not in VARIANTS for v in variants):
         raise ScenarioError(f"{src}: study.variants: {variants!r}; use a list from {list(VARIANTS)}")
-    if "planned" in variants and scenario.controller != "positioning":
-        raise ScenarioError(f"{src}: study.variants: 'planned' needs controller = 'positioning'; remove it")
+    if "planned" in variants and scenario.task != "positioning":
+        raise ScenarioError(f"{src}: study.variants: 'planned' needs task = 'positioning'; remove it")
     numbers = {}
     for key, default in (("damped_epsilon", 1e-3), ("step", 0.01), ("tolerance", 1e-3)):
         value = table.get(key, default)
@@ -92,49 +97,66 @@ def sample_initial_states(settings: StudySettings, samples: int, seed: int) -> n
 
 
 def variant_loop(scenario: Scenario, settings: StudySettings, variant: str, states: np.ndarray) -> ClosedLoop:
-    """The batched closed loop of one variant (limits of the scenario apply to each)."""
+    """The batched closed loop of one variant (the scenario's plant; its limits apply to each)."""
     limits = {"u1_max": scenario.law.u1_max, "u2_max": scenario.law.u2_max}
-    refs = scenario.references()
+    plant = scenario.build_plant()
     if variant == "paper":
-        return ClosedLoop(refs, scenario.gains, LawOptions(**limits))
+        return ClosedLoop(plant, LabcController(scenario.gains, LawOptions(**limits)), scenario.references(),
+                          scenario.task)
     if variant == "damped":
-        return ClosedLoop(refs, scenario.gains, LawOptions("damped", settings.damped_epsilon, **limits))
+        law = LawOptions("damped", settings.damped_epsilon, **limits)
+        return ClosedLoop(plant, LabcController(scenario.gains, law), scenario.references(), scenario.task)
     plan = plan_rest_to_rest(states[:, :3], states[:, 3:], settings.plan_horizon)
-    return ClosedLoop((plan.xi1, plan.xi2, plan.xi3), scenario.gains,
-                      LawOptions("planned", plan.epsilon, **limits))
+    refs = References(xi1=plan.xi1, xi2=plan.xi2, xi3=plan.xi3, admissible=True, starts_on_state=True)
+    return ClosedLoop(plant, LabcController(scenario.gains, LawOptions("planned", plan.epsilon, **limits)), refs,
+                      scenario.task)
 
 
 @dataclass
 class StudyResult:
-    """Per-variant metrics over the same sample of initial states."""
+    """Per-variant outcomes over the same sample of initial states."""
 
     scenario: Scenario
     settings: StudySettings
     samples: int
     seed: int
     states: np.ndarray
-    metrics: dict[str, BatchMetrics]
+    records: dict[str, BatchRecord]
 
     def table(self) -> list[dict[str, Any]]:
-        """One row per variant: fractions and percentiles of the metrics."""
+        """One row per variant: fractions of each outcome, percentiles of the metrics over the converged runs."""
         rows = []
-        for name, m in self.metrics.items():
+        for name, rec in self.records.items():
             def pct(values: np.ndarray, q: float) -> float | None:
+                values = np.asarray(values, dtype=float)
                 finite = values[np.isfinite(values)]
                 return float(np.percentile(finite, q)) if len(finite) else None
 
-            ok = m.converged
+            ok = rec.converged
+            m = rec.summary
+            singular = rec.status == Status.SINGULAR.value
             rows.append({
                 "variant": name,
                 "converged": float(np.mean(ok)),
-                "singular": float(np.mean(np.isfinite(m.singular_at))),
-                "median_singular_time": pct(m.singular_at, 50),
-                "median_peak_u1": pct(m.peak_u1[ok], 50), "p95_peak_u1": pct(m.peak_u1[ok], 95),
-                "median_peak_u2": pct(m.peak_u2[ok], 50), "p95_peak_u2": pct(m.peak_u2[ok], 95),
-                "max_peak_u2": pct(m.peak_u2[ok], 100),
-                "median_settling": pct(m.settling_time, 50), "p95_settling": pct(m.settling_time, 95),
+                "completed": rec.fraction(Status.COMPLETED),
+                "singular": rec.fraction(Status.SINGULAR),
+                "diverged": rec.fraction(Status.DIVERGED),
+                "failed": rec.fraction(Status.FAILED),
+                "interrupted": rec.fraction(Status.INTERRUPTED),
+                "median_singular_time": pct(rec.stop_time[singular], 50),
+                "median_peak_u1": pct(m["peak_abs_u1"][ok], 50), "p95_peak_u1": pct(m["peak_abs_u1"][ok], 95),
+                "median_peak_u2": pct(m["peak_abs_u2"][ok], 50), "p95_peak_u2": pct(m["peak_abs_u2"][ok], 95),
+                "max_peak_u2": pct(m["peak_abs_u2"][ok], 100),
+                "median_settling": pct(m["settling_time"][ok], 50), "p95_settling": pct(m["settling_time"][ok], 95),
             })
         return rows
+
+
+def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
+    """The batch engine's settings of a study: its step and tolerance, the scenario's verdict tolerances."""
+    sim = scenario.simulation
+    return BatchOptions(step=settings.step, tolerance=settings.tolerance, divergence_bound=sim.divergence_bound,
+                        rtol=sim.rtol, atol=sim.atol)
 
 
 def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
@@ -144,7 +166,7 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     Parameters
     ----------
     scenario : Scenario
-        Gains, controller, horizon and the ``[study]`` table.
+        Gains, task, horizon and the ``[study]`` table.
     samples : int
         Number of initial states (> 0).
     seed : int
@@ -161,17 +183,16 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
         raise ScenarioError(f"--samples {samples}: must be at least 1")
     settings = study_settings(scenario)
     states = sample_initial_states(settings, samples, seed)
-    metrics: dict[str, BatchMetrics] = {}
+    records: dict[str, BatchRecord] = {}
     n_steps = int(np.ceil(scenario.duration / settings.step - 1e-9))
+    options = batch_options(scenario, settings)
     for i, variant in enumerate(settings.variants):
         loop = variant_loop(scenario, settings, variant, states)
         callback = progress(variant, i, n_steps) if progress is not None else None
-        metrics[variant] = simulate_batch(loop, states, scenario.duration, step=settings.step,
-                                          max_xi2_ez=scenario.simulation.max_xi2_ez,
-                                          tolerance=settings.tolerance,
-                                          against_origin=scenario.controller == "positioning", progress=callback)
+        x0 = loop.plant.from_chained(states)
+        records[variant] = run_batch(loop, x0, (0.0, scenario.duration), options, progress=callback)
     return StudyResult(scenario=scenario, settings=settings, samples=samples, seed=seed, states=states,
-                       metrics=metrics)
+                       records=records)
 
 
 def settings_dict(settings: StudySettings) -> dict[str, Any]:

@@ -1,10 +1,20 @@
-"""Controllers: the LABC law for tracking and positioning (:mod:`labc.controllers.labc`)."""
+"""Controllers: the :class:`Controller` contract, the registry, and the LABC law."""
 
+from labc.controllers.base import (
+    CONTROLLERS,
+    Controller,
+    Evaluation,
+    InputLimits,
+    SingularityInfo,
+    register_controller,
+)
 from labc.controllers.labc import (
+    DERIVATIVE_MODES,
     GAIN_NAMES,
     PAPER_LAW,
     SACRIFICED_RULES,
     Gains,
+    LabcController,
     LabcOutput,
     LawOptions,
     SacrificedVariable,
@@ -14,14 +24,22 @@ from labc.controllers.labc import (
 )
 
 __all__ = [
+    "CONTROLLERS",
+    "DERIVATIVE_MODES",
     "GAIN_NAMES",
     "PAPER_LAW",
     "SACRIFICED_RULES",
+    "Controller",
+    "Evaluation",
     "Gains",
+    "InputLimits",
+    "LabcController",
     "LabcOutput",
     "LawOptions",
     "SacrificedVariable",
+    "SingularityInfo",
     "labc_control",
+    "register_controller",
     "sacrificed_variable",
     "second_input",
 ]

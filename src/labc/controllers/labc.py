@@ -27,9 +27,13 @@ identities u1 = D, xi3'' = xi2 u1 and xi3''' = xi2' u1 + xi2 u1' (so u2 is never
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from collections.abc import Mapping
+from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
+
+from labc.controllers.base import Controller, Evaluation, SingularityInfo, register_controller
 
 GAIN_NAMES: tuple[str, ...] = ("k10", "k11", "k20", "k21", "k30", "k31")
 
@@ -49,17 +53,48 @@ class Gains:
     k30: float
     k31: float
 
+    def __post_init__(self) -> None:
+        import math
+
+        from labc.errors import LabcTypeError, ScenarioError
+
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+                raise LabcTypeError(f"Gains.{f.name}: expected a number, got {type(value).__name__} {value!r}")
+            if not math.isfinite(float(value)) or not float(value) > 0:
+                raise ScenarioError(f"Gains.{f.name}: {value!r} must be a finite number > 0 (error equation "
+                                    "s^2 + k_i1 s + k_i0 is stable only with positive gains)")
+            object.__setattr__(self, f.name, float(value))
+
     def as_dict(self) -> dict[str, float]:
         """Return the gains as ``{"k10": ..., ...}``."""
         return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
     def poles(self, equation: int) -> np.ndarray:
-        """Roots of ``s^2 + k_i1 s + k_i0`` for error equation ``equation`` (1, 2 or 3)."""
+        """Roots of ``s^2 + k_i1 s + k_i0`` for error equation ``equation`` (1, 2 or 3), without rounding noise.
+
+        Real (dtype float) when the discriminant is non-negative, a conjugate pair otherwise;
+        a discriminant within rounding of zero gives the repeated real root.
+        """
         if equation not in (1, 2, 3):
             raise ValueError(f"equation must be 1, 2 or 3, got {equation!r}")
-        k0 = getattr(self, f"k{equation}0")
-        k1 = getattr(self, f"k{equation}1")
-        return np.roots([1.0, k1, k0])
+        return quadratic_roots(getattr(self, f"k{equation}0"), getattr(self, f"k{equation}1"))
+
+
+def quadratic_roots(k0: float, k1: float) -> np.ndarray:
+    """Roots of ``s^2 + k1 s + k0`` in closed form: a repeated root is exactly repeated (no 1e-8j noise)."""
+    m = -k1 / 2.0
+    disc = m * m - k0
+    if abs(disc) <= 8 * np.finfo(float).eps * (m * m + abs(k0)):
+        return np.array([m, m])
+    if disc > 0:
+        d = np.sqrt(disc)
+        # The root of larger magnitude directly; the other from the product k0 (no cancellation).
+        big = m - d if m <= 0 else m + d
+        return np.array([big, k0 / big]) if big != 0 else np.array([m + d, m - d])
+    w = np.sqrt(-disc)
+    return np.array([complex(m, w), complex(m, -w)])
 
 
 @dataclass(frozen=True)
@@ -300,3 +335,175 @@ def labc_control(
     return LabcOutput(
         u1=sv.u1, u2=u2, D=sv.D, N=sv.N, xi2_ez=sv.xi2_ez, xi2_ez_dot=sv.xi2_ez_dot, xi2_ez_ddot=sv.xi2_ez_ddot
     )
+
+
+#: How a digital LABC controller obtains xi2_ez' and xi2_ez''.
+DERIVATIVE_MODES: tuple[str, ...] = ("exact", "backward")
+
+
+class LabcController(Controller):
+    """The LABC law as a :class:`~labc.controllers.base.Controller` (``controller = "labc"``).
+
+    Works in chained coordinates. Signals: ``xi2_ez`` (the sacrificed variable), ``D`` and
+    ``N`` (denominator and numerator of (13)). Its singularity: D crossing zero while N
+    does not, unbounded with the paper's ratio, bounded with the damped and planned rules.
+
+    Parameters
+    ----------
+    gains : Gains
+        The six gains.
+    law : LawOptions
+        Sacrificed-variable rule and input limits (default: the paper's law).
+    derivatives : str
+        ``"exact"``: the exact closed-loop xi2_ez' and xi2_ez'' (any engine).
+        ``"backward"``: backward differences of past xi2_ez samples, as a discrete
+        derivative block computes them; the controller's memory holds the last two
+        samples, so it runs on the sampled engine only. Start-up: both derivatives are 0
+        at the first sample, the second derivative also at the second.
+    sample_time : float, optional
+        Period T0 of the backward differences (required with ``"backward"``).
+    """
+
+    name = "labc"
+    signal_names = ("xi2_ez", "D", "N")
+    summary_signals = {"xi2_ez": "peak", "D": "min"}
+
+    def __init__(self, gains: Gains, law: LawOptions = PAPER_LAW, derivatives: str = "exact",
+                 sample_time: float | None = None) -> None:
+        if not isinstance(gains, Gains):
+            raise TypeError(f"gains: expected labc.Gains, got {type(gains).__name__}")
+        if not isinstance(law, LawOptions):
+            raise TypeError(f"law: expected labc.controllers.LawOptions, got {type(law).__name__}")
+        if derivatives not in DERIVATIVE_MODES:
+            raise ValueError(f"derivatives: {derivatives!r}; use 'exact' or 'backward'")
+        if derivatives == "backward" and not (sample_time is not None and sample_time > 0):
+            raise ValueError("derivatives = 'backward' needs the sample time T0 > 0 of the differences")
+        self.gains = gains
+        self.law = law
+        self.derivatives = derivatives
+        self.sample_time = None if sample_time is None else float(sample_time)
+        self.discrete = derivatives == "backward"
+        orders = {"xi1": 4, "xi3": 4}
+        if law.sacrificed == "planned":
+            orders["xi2"] = 2
+        self.reference_orders = orders
+        self.singularity = SingularityInfo(
+            denominator="D", numerator="N", ratio="xi2_ez", bounded=law.sacrificed != "ratio",
+            meaning="xi2_ez = N/D (eq. (13)) is unbounded where D = xi1_ref'' + k11 e1' + k10 e1 crosses zero "
+                    "while N does not vanish (the paper's Remark 2)")
+
+    def initial_memory(self, t0: float, x0: np.ndarray) -> Any:
+        # (number of past samples, z_{k-1}, z_{k-2}) for the backward differences.
+        return (0, 0.0, 0.0) if self.derivatives == "backward" else None
+
+    def evaluate(self, t, x, refs: Mapping[str, np.ndarray | None], memory: Any = None) -> Evaluation:
+        sv = sacrificed_variable(x, refs["xi1"], refs["xi3"], self.gains, self.law, refs.get("xi2"))
+        z = sv.xi2_ez
+        if self.derivatives == "exact":
+            zd, zdd = sv.xi2_ez_dot, sv.xi2_ez_ddot
+        else:
+            count, z1, z2 = memory if memory is not None else (0, 0.0, 0.0)
+            T0 = self.sample_time
+            zd = (z - z1) / T0 if count >= 1 else np.zeros_like(z)
+            zdd = (z - 2 * z1 + z2) / T0**2 if count >= 2 else np.zeros_like(z)
+            memory = (min(count + 1, 2), z, z1)
+        u2 = second_input(x, z, zd, zdd, self.gains, self.law.u2_max)
+        u = np.stack(np.broadcast_arrays(sv.u1, u2), axis=-1)
+        return Evaluation(u=u, signals={"xi2_ez": z, "D": sv.D, "N": sv.N}, memory=memory)
+
+    # -- singularity analysis ---------------------------------------------------------
+    def denominator_trajectory(self, references: Any, t0: float, x0: np.ndarray, t1: float) -> Any:
+        """D along the closed loop, from the xi1 subsystem alone (eqs (17)-(19)).
+
+        With u1 = D the xi1 error obeys the linear ODE (19), solved in closed form; with a
+        limit on u1 the decoupled two-state subsystem xi1'' = clip(D) is integrated at
+        rtol 1e-12. Either way D(t) is known before (and without) simulating the loop.
+        """
+        from labc.analysis.closed_form import error_solution
+        from labc.analysis.crossings import EPS, ERROR_FACTOR, DenominatorTrajectory
+        from scipy.integrate import solve_ivp
+
+        g = self.gains
+        ref1 = references.xi1
+        x0 = np.asarray(x0, dtype=float)
+        r0 = ref1.derivatives(t0, 1)
+        e0, ed0 = float(r0[0] - x0[0]), float(r0[1] - x0[3])
+        if self.law.u1_max is None:
+            def parts(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                t = np.asarray(t, dtype=float)
+                e = error_solution(g.k10, g.k11, e0, ed0, t, t0, magnitudes=True)
+                r = ref1.derivatives(t, 2)
+                D = r[2] + g.k11 * e[1] + g.k10 * e[0]
+                mag = ref1.magnitudes(t, 2)[2] + g.k11 * e[4] + g.k10 * e[3]
+                return D, ERROR_FACTOR * EPS * mag
+        else:
+            U1 = self.law.u1_max
+
+            def subsystem(t: float, y: np.ndarray) -> np.ndarray:
+                r = ref1.derivatives(t, 2)
+                D = r[2] + g.k11 * (r[1] - y[1]) + g.k10 * (r[0] - y[0])
+                return np.array([y[1], np.clip(D, -U1, U1)])
+
+            scale = max(1.0, abs(float(x0[0])), abs(float(x0[3])))
+            sol = solve_ivp(subsystem, (t0, max(t1, t0 + 1e-12)), [x0[0], x0[3]], method="DOP853", rtol=1e-12,
+                            atol=1e-14 * scale, dense_output=True)
+
+            def parts(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                t = np.asarray(t, dtype=float)
+                y = sol.sol(t)
+                r = ref1.derivatives(t, 2)
+                D = r[2] + g.k11 * (r[1] - y[1]) + g.k10 * (r[0] - y[0])
+                m = ref1.magnitudes(t, 2)
+                mag = m[2] + g.k11 * (m[1] + np.abs(y[1])) + g.k10 * (m[0] + np.abs(y[0]))
+                return D, ERROR_FACTOR * (EPS + 1e-12) * mag
+
+        return DenominatorTrajectory(value=lambda t: parts(t)[0], noise=lambda t: parts(t)[1], t0=t0, t1=t1)
+
+    def numerator_error(self, t, x, refs, rtol: float, atol: float) -> np.ndarray:
+        """Error of N = xi3_ref'' + k31 e3' + k30 e3: rounding of its terms and the run's tolerance on xi3, xi3'.
+
+        Vectorised: ``x`` of shape (..., 6) and references of matching batch shape.
+        """
+        from labc.analysis.crossings import EPS, ERROR_FACTOR
+
+        g = self.gains
+        x = np.asarray(x, dtype=float)
+        r3 = np.asarray(refs["xi3"], dtype=float)
+        x3, v3 = np.abs(x[..., 2]), np.abs(x[..., 5])
+        terms = np.abs(r3[2]) + g.k31 * (np.abs(r3[1]) + v3) + g.k30 * (np.abs(r3[0]) + x3)
+        integration = g.k31 * (rtol * v3 + atol) + g.k30 * (rtol * x3 + atol)
+        return ERROR_FACTOR * (EPS * terms + integration)
+
+    def structurally_removable(self, references: Any) -> bool:
+        """References planned from the initial state: every error stays zero, so N = xi2_ref D."""
+        return bool(getattr(references, "starts_on_state", False))
+
+    def describe(self) -> dict[str, Any]:
+        import dataclasses
+
+        law = dataclasses.asdict(self.law)
+        law["epsilon"] = np.asarray(law["epsilon"]).tolist()
+        return {**super().describe(), "gains": self.gains.as_dict(), "law": law, "derivatives": self.derivatives,
+                "sample_time": self.sample_time}
+
+    def with_input_limits(self, limits: Mapping[str, float]) -> "LabcController":
+        """The same law with input limits inside it, so the exact derivatives know about saturation."""
+        unknown = [k for k in limits if k not in self.input_names]
+        if unknown:
+            raise ValueError(f"limits: no input named {', '.join(map(repr, unknown))}; the inputs are u1, u2")
+        law = replace(self.law, u1_max=limits.get("u1", self.law.u1_max), u2_max=limits.get("u2", self.law.u2_max))
+        return LabcController(self.gains, law, self.derivatives, self.sample_time)
+
+    def __repr__(self) -> str:
+        return (f"LabcController({self.gains!r}, sacrificed={self.law.sacrificed!r}, "
+                f"derivatives={self.derivatives!r})")
+
+
+def labc_from_scenario(scenario: Any) -> LabcController:
+    """The LABC controller of a scenario: its gains, ``[law]``, ``[limits]`` and digital derivatives."""
+    sim = scenario.simulation
+    backward = sim.derivatives == "backward"
+    return LabcController(scenario.gains, scenario.law, sim.derivatives, sim.sample_time if backward else None)
+
+
+register_controller("labc", labc_from_scenario)

@@ -11,9 +11,13 @@ Arrays may carry any number of leading (batch) axes: one state is shape ``(6,)``
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
-STATE_NAMES: tuple[str, ...] = ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot")
+from labc.plants.base import CHAINED_INPUT_NAMES, CHAINED_STATE_NAMES, Plant, register_plant
+
+STATE_NAMES: tuple[str, ...] = CHAINED_STATE_NAMES
 STATE_SIZE = 6
 
 
@@ -75,3 +79,69 @@ def zero_order_hold_step(state: np.ndarray, u1: np.ndarray, u2: np.ndarray, h: f
     out[..., 4] = v2 + u2 * h
     out[..., 5] = v3 + u1 * (xi2 * h + v2 * h2 / 2 + u2 * h3 / 6)
     return out
+
+
+@register_plant
+class ChainedForm(Plant):
+    """The second-order chained form as a :class:`~labc.plants.base.Plant` (``kind = "chained"``).
+
+    States ``(xi1, xi2, xi3, xi1_dot, xi2_dot, xi3_dot)``, inputs ``(u1, u2)``; the maps to
+    chained coordinates are identities and the zero-order-hold step is the exact flow.
+
+    Its flatness maps (flat outputs xi1 and xi3) live here too: :meth:`admissible_xi3`
+    (the xi3 reference of given xi1, xi2 references), :meth:`xi2_from_flat`
+    (xi2 = xi3'' / xi1'') and :meth:`plan_rest_to_rest` (an admissible plan to the origin).
+    """
+
+    kind = "chained"
+    state_names = CHAINED_STATE_NAMES
+    input_names = CHAINED_INPUT_NAMES
+
+    def rhs(self, t: Any, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Eqs (1)-(3); ``u[..., 0] = u1``, ``u[..., 1] = u2``."""
+        u = np.asarray(u, dtype=float)
+        return chained_form_rhs(x, u[..., 0], u[..., 1])
+
+    def hold_step(self, t: float, x: np.ndarray, u: np.ndarray, h: float) -> np.ndarray:
+        """The exact zero-order-hold flow (:func:`zero_order_hold_step`)."""
+        u = np.asarray(u, dtype=float)
+        return zero_order_hold_step(x, u[..., 0], u[..., 1], h)
+
+    @property
+    def is_chained(self) -> bool:
+        return True
+
+    def to_chained(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=float)
+
+    def from_chained(self, xi: np.ndarray) -> np.ndarray:
+        return np.asarray(xi, dtype=float)
+
+    def inputs_from_chained(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.asarray(v, dtype=float)
+
+    def inputs_to_chained(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        return np.asarray(u, dtype=float)
+
+    # -- flatness ----------------------------------------------------------------------
+    @staticmethod
+    def xi2_from_flat(xi1_ddot: np.ndarray, xi3_ddot: np.ndarray) -> np.ndarray:
+        """xi2 = xi3'' / xi1'' (NaN where xi1'' = 0), the reverse map of the flat outputs."""
+        xi1_ddot = np.asarray(xi1_ddot, dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.asarray(xi3_ddot, dtype=float) / xi1_ddot
+        return np.where(xi1_ddot != 0, ratio, np.nan)
+
+    @staticmethod
+    def admissible_xi3(xi1_ref: Any, xi2_ref: Any, xi3_0: float = 0.0, xi3_dot_0: float = 0.0):
+        """The xi3 reference with xi3'' = xi2 xi1'': see :func:`labc.references.admissible_xi3`."""
+        from labc.references import admissible_xi3
+
+        return admissible_xi3(xi1_ref, xi2_ref, xi3_0, xi3_dot_0)
+
+    @staticmethod
+    def plan_rest_to_rest(xi0: Any, xi_dot0: Any, horizon: float, excursion: float | None = None):
+        """An admissible plan to the origin at rest: see :func:`labc.references.planner.plan_rest_to_rest`."""
+        from labc.references.planner import plan_rest_to_rest
+
+        return plan_rest_to_rest(xi0, xi_dot0, horizon, excursion)

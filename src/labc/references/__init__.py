@@ -15,6 +15,8 @@ to_reference
     Number / formula text / Reference -> Reference.
 admissible_xi3
     The xi3 reference consistent with xi3'' = xi2 * xi1''.
+References
+    The references of a task by chained output, evaluated together.
 """
 
 from .base import (
@@ -30,6 +32,7 @@ from .base import (
     admissible_xi3,
     to_reference,
 )
+from .reference_set import REFERENCE_NAMES, References
 from .expression import (
     ALLOWED_FUNCTIONS,
     ALLOWED_NAMES,
@@ -61,4 +64,6 @@ __all__ = [
     "ExpressionReference",
     "to_reference",
     "admissible_xi3",
+    "REFERENCE_NAMES",
+    "References",
 ]

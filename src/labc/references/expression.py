@@ -15,6 +15,8 @@ from collections.abc import Callable
 
 import sympy
 
+from labc.errors import LabcError
+
 __all__ = [
     "T",
     "ExpressionError",
@@ -110,7 +112,7 @@ _BINOP_SYMBOLS: dict[type, str] = {
 }
 
 
-class ExpressionError(ValueError):
+class ExpressionError(LabcError, ValueError):
     """A reference expression was rejected.
 
     The message is always a single line that names the offending piece of the

@@ -80,6 +80,18 @@ class TruncatedPolynomial(Reference):
         # d^k/dt^k = scale^-k d^k/ds^k
         self._set("_ders", tuple(d / float(scale) ** k for k, d in enumerate(ders)))
 
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        """Leading batch axes of the coefficients (``()`` for a single polynomial)."""
+        return self.coefficients.shape[:-1]
+
+    def member(self, index: int) -> "TruncatedPolynomial":
+        """The polynomial of one member of a batch (itself when not batched)."""
+        if self.coefficients.ndim == 1:
+            return self
+        return TruncatedPolynomial(self.coefficients.reshape(-1, self.coefficients.shape[-1])[index], self.horizon,
+                                   self.scale)
+
     def derivatives(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
         order = _check_order(order)
         tt = np.asarray(t, dtype=np.float64)
@@ -88,12 +100,19 @@ class TruncatedPolynomial(Reference):
         self._fill(tt, order, out)
         return out
 
-    def _fill(self, t: np.ndarray, order: int, out: np.ndarray) -> None:
+    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
+        order = _check_order(order)
+        tt = np.asarray(t, dtype=np.float64)
+        out = np.empty((order + 1,) + self.coefficients.shape[:-1] + tt.shape)
+        self._fill(tt, order, out, absolute=True)
+        return out
+
+    def _fill(self, t: np.ndarray, order: int, out: np.ndarray, absolute: bool = False) -> None:
         inside = t < self.horizon
-        s = t / self.scale
+        s = np.abs(t / self.scale) if absolute else t / self.scale
         tail = (1,) * t.ndim  # batch axes first, then the axes of t
         for k in range(order + 1):
-            c = self._ders[k]
+            c = np.abs(self._ders[k]) if absolute else self._ders[k]
             acc = np.zeros(c.shape[:-1] + t.shape) + c[..., -1].reshape(c.shape[:-1] + tail)
             for j in range(c.shape[-1] - 2, -1, -1):  # Horner
                 acc = acc * s + c[..., j].reshape(c.shape[:-1] + tail)

@@ -60,6 +60,8 @@ def line_figure(
     note: str | None = None,
     formats: Sequence[str] = ("png", "pdf"),
     legend_loc: str = "best",
+    stop: float | None = None,
+    symlog: bool = False,
 ) -> list[Path]:
     """Draw curves on one pair of axes and save them as ``path_stem.<format>``.
 
@@ -79,6 +81,11 @@ def line_figure(
         File formats to write.
     legend_loc : str
         Matplotlib legend location.
+    stop : float, optional
+        Time at which the run stopped (a singularity): marked by a vertical line, and the
+        y-axis is fitted to the run before it, so the blow-up does not flatten the rest.
+    symlog : bool
+        Symmetric-log y-axis (a run that diverged over many decades).
 
     Returns
     -------
@@ -89,22 +96,53 @@ def line_figure(
     path_stem.parent.mkdir(parents=True, exist_ok=True)
     with plt.rc_context(STYLE):
         fig, ax = plt.subplots(figsize=SIZE, layout="constrained")
-        for c in curves:
-            ax.plot(c.x, c.y, color=c.color, linestyle=c.linestyle, drawstyle=c.drawstyle, marker=c.marker,
-                    markersize=3, label=c.label)
-        _widen_flat_axis(ax, curves, logy)
+        draw_curves(ax, curves, logy=logy, stop=stop, symlog=symlog)
         if logx:
             ax.set_xscale("log")
-        if logy:
-            ax.set_yscale("log")
-        if not logy:
-            # No offset (a constant u1 = 1e-4 must not read as noise); small values as x 10^k.
-            ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4), useOffset=False, useMathText=True)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         if any(c.label for c in curves):
             ax.legend(loc=legend_loc, framealpha=0.85)
         return _save(fig, ax, path_stem, title, note, formats)
+
+
+def draw_curves(ax, curves: Sequence[Curve], *, logy: bool = False, stop: float | None = None,
+                symlog: bool = False) -> None:
+    """Draw curves on ``ax`` with the package's axis conventions (used by files and by :func:`plot_result`)."""
+    for c in curves:
+        ax.plot(c.x, c.y, color=c.color, linestyle=c.linestyle, drawstyle=c.drawstyle, marker=c.marker,
+                markersize=3, label=c.label)
+    if logy:
+        ax.set_yscale("log")
+    elif symlog:
+        ax.set_yscale("symlog", linthresh=1.0)
+    else:
+        _widen_flat_axis(ax, curves, logy)
+        if stop is not None:
+            _fit_before(ax, curves, stop)
+        # No offset (a constant u1 = 1e-4 must not read as noise); small values as x 10^k.
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 4), useOffset=False, useMathText=True)
+    if stop is not None:
+        ax.axvline(stop, color="k", linestyle=":", linewidth=0.9, label=f"stop, t = {stop:.4g} s")
+
+
+def _fit_before(ax, curves: Sequence[Curve], stop: float) -> None:
+    """y-limits from the data up to 98 % of the way to ``stop`` (the approach to a pole is cut, and said so)."""
+    t_first = min(float(np.min(c.x)) for c in curves if len(c.x))
+    cut = t_first + 0.98 * (stop - t_first)
+    ys = np.concatenate([np.asarray(c.y, dtype=float)[np.asarray(c.x) <= cut] for c in curves])
+    ys = ys[np.isfinite(ys)]
+    everything = np.concatenate([np.asarray(c.y, dtype=float) for c in curves])
+    everything = everything[np.isfinite(everything)]
+    if len(ys) == 0 or len(everything) == 0:
+        return
+    lo, hi = float(ys.min()), float(ys.max())
+    if everything.min() >= lo and everything.max() <= hi:
+        return  # nothing to cut
+    pad = 0.15 * (hi - lo) if hi > lo else max(abs(hi), 1e-12)
+    ax.set_ylim(lo - pad, hi + pad)
+    ax.text(0.99, 0.02, "values near the stop clipped", transform=ax.transAxes, ha="right", va="bottom",
+            fontsize=6, color="0.35")
 
 
 def _save(fig, ax, path_stem: Path, title: str, note: str | None, formats: Sequence[str]) -> list[Path]:
@@ -133,8 +171,94 @@ def _widen_flat_axis(ax, curves: Sequence[Curve], logy: bool) -> None:
         ax.set_ylim(min(0.0, 1.25 * lo), max(0.0, 1.25 * hi))
 
 
+def _panels(result, kind: str) -> list[tuple[str, str, list[Curve]]]:
+    """(file stem, y label, curves) of each panel of a figure kind, from the columns the run has."""
+    s = result.signals
+    t = s["t"]
+    sampled = result.metadata.get("simulator", {}).get("kind") == "sampled"
+    step = "steps-post" if sampled else "default"
+    has = set(result.columns)
+    panels: list[tuple[str, str, list[Curve]]] = []
+    if kind == "states":
+        for i in (1, 2, 3):
+            name = f"xi{i}"
+            if name not in has:
+                continue
+            curves = [Curve(t, s[name], f"$\\xi_{i}$")]
+            if i == 2 and "xi2_ez" in has:
+                curves.insert(0, Curve(t, s["xi2_ez"], "$\\xi_{2,ez}$", GREEN))
+            if f"{name}_ref" in has:
+                curves.append(Curve(t, s[f"{name}_ref"], f"$\\xi_{{{i},ref}}$", RED, "--"))
+            panels.append((name, f"$\\xi_{i}$", curves))
+    elif kind == "errors":
+        for i in (1, 2, 3):
+            if f"e{i}" in has:
+                panels.append((f"e{i}", f"$e_{i}$", [Curve(t, s[f"e{i}"], f"$e_{i}$")]))
+    elif kind == "inputs":
+        inputs = [c for c in result.columns if c in ("u1", "u2")] or [c for c in result.columns if c.startswith("u")]
+        for u in inputs:
+            label = f"$u_{u[1:]}$" if u[1:].isdigit() else u
+            panels.append((u, label, [Curve(t, s[u], label, drawstyle=step)]))
+    elif kind == "diagnostics":
+        curves = [Curve(t, np.abs(s[name]), label, color, style) for name, label, color, style in (
+            ("xi2_ez", "$|\\xi_{2,ez}| = |N/D|$", ORANGE, "-"), ("D", "$|D|$", BLUE, "--"),
+            ("N", "$|N|$", GREEN, ":")) if name in has]
+        if curves:
+            panels.append(("diagnostics", "magnitude", curves))
+    else:
+        raise ValueError(f"kind: {kind!r}; use 'states', 'errors', 'inputs' or 'diagnostics'")
+    return panels
+
+
+PLOT_KINDS = ("states", "errors", "inputs", "diagnostics")
+
+
+def plot_result(result, kind: str = "states"):
+    """A matplotlib Figure of one run: one panel per signal of ``kind``.
+
+    Parameters
+    ----------
+    result : Result
+        A simulation result.
+    kind : str
+        ``"states"`` (xi1, xi2 with xi2_ez, xi3 and their references), ``"errors"``
+        (e1, e2, e3), ``"inputs"`` (u1, u2) or ``"diagnostics"`` (abs(D), abs(N),
+        abs(xi2_ez) on a log axis, with every zero of D marked).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Not saved and not shown: ``fig.savefig(...)`` or display it in a notebook.
+    """
+    panels = _panels(result, kind)
+    if not panels:
+        raise ValueError(f"kind {kind!r}: this result has no such signals (columns: {', '.join(result.columns)})")
+    stop = result.stop.time if result.stop is not None and result.status.value == "singular" else None
+    symlog = result.status.value == "diverged"
+    with plt.rc_context(STYLE):
+        fig, axes = plt.subplots(len(panels), 1, figsize=(6.0, 1.9 * len(panels) + 0.4), sharex=True,
+                                 layout="constrained", squeeze=False)
+        for ax, (_, ylabel, curves) in zip(axes[:, 0], panels):
+            diagnostics = kind == "diagnostics"
+            draw_curves(ax, curves, logy=diagnostics, stop=stop, symlog=symlog and not diagnostics)
+            if diagnostics:
+                for c in result.crossings:
+                    ax.axvline(c["time"], color=RED if c.get("verdict") == "singular" else "0.6", linewidth=0.6,
+                               alpha=0.6)
+            ax.set_ylabel(ylabel)
+            ax.legend(loc="best", framealpha=0.85)
+        axes[-1, 0].set_xlabel("time t (s)")
+        note = _run_note(result)
+        name = result.scenario.get("name", "run")
+        fig.suptitle(f"{name}: {kind}" + (f" ({note})" if note else ""), fontsize=8)
+    return fig
+
+
 def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",)) -> list[Path]:
-    """The standard set of figures for one run: xi1, xi2 (with xi2_ez), xi3, u1, u2.
+    """The standard figures of one run: xi1, xi2 (with xi2_ez), xi3, u1, u2, and the D/N diagnostics.
+
+    A singular run's axes are fitted to the run before the stop, which is marked; a run
+    that diverged is drawn on a symmetric-log axis.
 
     Parameters
     ----------
@@ -150,27 +274,19 @@ def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",
     list of Path
     """
     out_dir = Path(out_dir)
-    s = result.signals
-    t = s["t"]
-    sampled = result.metadata.get("simulator", {}).get("kind") == "sampled"
-    step = "steps-post" if sampled else "default"
     name = result.scenario.get("name", "run")
     note = _run_note(result)
+    stop = result.stop.time if result.stop is not None and result.status.value == "singular" else None
+    symlog = result.status.value == "diverged"
     files: list[Path] = []
-    for i in (1, 3):
-        files += line_figure(
-            out_dir / f"xi{i}", [Curve(t, s[f"xi{i}"], f"$\\xi_{i}$"),
-                                 Curve(t, s[f"xi{i}_ref"], f"$\\xi_{{{i},ref}}$", RED, "--")],
-            xlabel="time t (s)", ylabel=f"$\\xi_{i}$", title=f"{name}: $\\xi_{i}$", note=note, formats=formats)
-    files += line_figure(
-        out_dir / "xi2",
-        [Curve(t, s["xi2_ez"], "$\\xi_{2,ez}$", GREEN), Curve(t, s["xi2"], "$\\xi_2$"),
-         Curve(t, s["xi2_ref"], "$\\xi_{2,ref}$", RED, "--")],
-        xlabel="time t (s)", ylabel="$\\xi_2$", title=f"{name}: $\\xi_2$", note=note, formats=formats)
-    for u in ("u1", "u2"):
-        files += line_figure(out_dir / u, [Curve(t, s[u], f"$u_{u[1]}$", drawstyle=step)], xlabel="time t (s)",
-                             ylabel=f"$u_{u[1]}$", title=f"{name}: control action $u_{u[1]}$", note=note,
-                             formats=formats)
+    for kind in ("states", "inputs"):
+        for stem, ylabel, curves in _panels(result, kind):
+            title = f"{name}: {ylabel}" if kind == "states" else f"{name}: control action {ylabel}"
+            files += line_figure(out_dir / stem, curves, xlabel="time t (s)", ylabel=ylabel, title=title, note=note,
+                                 formats=formats, stop=stop, symlog=symlog)
+    for stem, ylabel, curves in _panels(result, "diagnostics"):
+        files += line_figure(out_dir / stem, curves, xlabel="time t (s)", ylabel=ylabel, logy=True,
+                             title=f"{name}: sacrificed variable, D and N", note=note, formats=formats, stop=stop)
     return files
 
 
@@ -178,9 +294,9 @@ def _run_note(result) -> str | None:
     sim = result.metadata.get("simulator", {})
     parts = []
     if sim.get("kind") == "sampled":
-        parts.append(f"sampled, T0 = {sim['sample_time']:g} s, {sim['derivatives']} derivatives")
-    if result.singularity is not None:
-        parts.append(f"singular at t = {result.singularity.time:.4f} s")
+        parts.append(f"sampled, T0 = {sim['sample_time']:g} s, {sim.get('derivatives')} derivatives")
+    if result.stop is not None:
+        parts.append(f"{result.status.value} at t = {result.stop.time:.4f} s")
     return "; ".join(parts) or None
 
 

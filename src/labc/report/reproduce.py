@@ -357,7 +357,7 @@ def _write_report(out: Path, rep: Reproduction) -> Path:
     ]
     if cont.singularity is not None:
         lines += [
-            f"With the continuous controller the positioning test is singular: {cont.singularity.message()}.",
+            f"With the continuous controller the positioning test is singular: {cont.singularity.message}.",
             "",
             "Figures 6-10 therefore come from the sampled controller, which runs through the zero crossings "
             f"of D ({samp.summary['d_crossings']} sign changes of D in {samp.t[-1]:g} s, "

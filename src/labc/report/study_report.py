@@ -10,7 +10,8 @@ import numpy as np
 
 from labc.analysis.study import StudyResult, settings_dict
 from labc.report.figures import histogram_figure
-from labc.simulate.common import run_metadata
+from labc.outcome import Status
+from labc.simulate.metadata import run_metadata
 
 
 def _fmt(v: float | None, digits: int = 3) -> str:
@@ -20,13 +21,14 @@ def _fmt(v: float | None, digits: int = 3) -> str:
 def table_markdown(result: StudyResult) -> str:
     """The study table as Markdown."""
     lines = [
-        "| variant | converged | stopped | median peak abs(u1) | 95 % peak abs(u1) | median peak abs(u2) "
+        "| variant | converged | singular | diverged | median peak abs(u1) | 95 % peak abs(u1) | median peak abs(u2) "
         "| 95 % peak abs(u2) | max peak abs(u2) | median settling (s) | 95 % settling (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result.table():
         lines.append(
             f"| {r['variant']} | {100 * r['converged']:.1f} % | {100 * r['singular']:.1f} % | "
+            f"{100 * r['diverged']:.1f} % | "
             f"{_fmt(r['median_peak_u1'])} | {_fmt(r['p95_peak_u1'])} | {_fmt(r['median_peak_u2'])} | "
             f"{_fmt(r['p95_peak_u2'])} | {_fmt(r['max_peak_u2'])} | {_fmt(r['median_settling'], 4)} | "
             f"{_fmt(r['p95_settling'], 4)} |")
@@ -58,29 +60,34 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
     s = result.settings
     files: list[Path] = []
     converged_note = "converged runs only"
-    peak_u2 = {k: np.where(m.converged, m.peak_u2, np.nan) for k, m in result.metrics.items()}
-    peak_u1 = {k: np.where(m.converged, m.peak_u1, np.nan) for k, m in result.metrics.items()}
+    peak_u2 = {k: np.where(r.converged, r.summary["peak_abs_u2"], np.nan) for k, r in result.records.items()}
+    peak_u1 = {k: np.where(r.converged, r.summary["peak_abs_u1"], np.nan) for k, r in result.records.items()}
     files += histogram_figure(out / "figures" / "hist_peak_u2", peak_u2, xlabel="peak $|u_2|$", logx=True,
                               title="Peak $|u_2|$ per run", note=converged_note, formats=formats)
     files += histogram_figure(out / "figures" / "hist_peak_u1", peak_u1, xlabel="peak $|u_1|$", logx=True,
                               title="Peak $|u_1|$ per run", note=converged_note, formats=formats)
     files += histogram_figure(out / "figures" / "hist_settling_time",
-                              {k: m.settling_time for k, m in result.metrics.items()},
+                              {k: np.where(r.converged, r.summary["settling_time"], np.nan)
+                               for k, r in result.records.items()},
                               xlabel=f"settling time (s), all abs(e) < {s.tolerance:g}", title="Settling time",
                               note=converged_note, formats=formats)
-    singular = {k: m.singular_at for k, m in result.metrics.items() if np.any(np.isfinite(m.singular_at))}
-    if singular:
-        files += histogram_figure(out / "figures" / "hist_singular_time", singular, xlabel="time of stop (s)",
-                                  title="When runs are stopped", note="singular crossing, or abs(xi2_ez) past max_xi2_ez",
+    stopped = {k: r.stop_time for k, r in result.records.items() if np.any(np.isfinite(r.stop_time))}
+    if stopped:
+        files += histogram_figure(out / "figures" / "hist_stop_time", stopped, xlabel="time of stop (s)",
+                                  title="When runs stop", note="singular (a zero of D) or diverged",
                                   formats=formats)
     header = ["xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot"]
     columns = [result.states[:, i] for i in range(6)]
-    for name, m in result.metrics.items():
-        header += [f"{name}_converged", f"{name}_singular_at", f"{name}_settling_time", f"{name}_peak_u1",
-                   f"{name}_peak_u2"]
-        columns += [m.converged.astype(float), m.singular_at, m.settling_time, m.peak_u1, m.peak_u2]
+    codes = {status.value: i for i, status in enumerate(Status)}
+    for name, r in result.records.items():
+        header += [f"{name}_status", f"{name}_converged", f"{name}_stop_time", f"{name}_settling_time",
+                   f"{name}_peak_u1", f"{name}_peak_u2"]
+        columns += [np.array([codes[v] for v in r.status], dtype=float), r.converged.astype(float), r.stop_time,
+                    r.summary["settling_time"], r.summary["peak_abs_u1"], r.summary["peak_abs_u2"]]
     csv = out / "runs.csv"
-    np.savetxt(csv, np.column_stack(columns), delimiter=",", header=",".join(header), comments="", fmt="%.10g")
+    header_note = "# status codes: " + ", ".join(f"{i} {v}" for v, i in codes.items())
+    np.savetxt(csv, np.column_stack(columns), delimiter=",", header=header_note + "\n" + ",".join(header), comments="",
+               fmt="%.10g")
     files.append(csv)
     sc = result.scenario
     payload = {"command": command, "scenario": sc.to_dict(), "settings": settings_dict(s),
@@ -97,11 +104,13 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
         "",
         f"{result.samples} initial states, uniform in xi in [{s.xi_low}, {s.xi_high}], "
         f"xi_dot in [{s.xi_dot_low}, {s.xi_dot_high}] (NumPy default_rng, seed {result.seed}); gains "
-        f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with step {s.step:g} s. Converged: every "
-        f"abs(e_i) < {s.tolerance:g} at the end ({'against the origin' if sc.controller == 'positioning' else 'against the reference'}); "
-        "peaks and settling times are over the converged runs. Stopped: the run was stopped at a singular "
-        f"zero crossing of D (paper's law) or because abs(xi2_ez) passed {sc.simulation.max_xi2_ez:g} (a "
-        "diverging run).",
+        f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with step {s.step:g} s. Converged: the run "
+        f"completed and every abs(e_i) < {s.tolerance:g} at the end "
+        f"({'against the origin' if sc.task == 'positioning' else 'against the reference'}); peaks and settling "
+        "times (all errors below the tolerance from then on) are over the converged runs. Singular: stopped at a "
+        "zero of D that the law cannot pass (N away from zero there, or within its error of zero), judged as "
+        "`labc analyze` and `labc run` judge it. Diverged: a state or input became non-finite or passed "
+        f"{sc.simulation.divergence_bound:g}.",
         "",
         table_markdown(result),
         "",

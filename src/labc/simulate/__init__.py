@@ -1,4 +1,12 @@
-"""Simulators of the closed loop (continuous and sampled) and their :class:`Result`."""
+"""Simulation: the closed loop, three engines that take dynamics, and :func:`simulate`, the one
+front end that reads a :class:`~labc.scenario.Scenario`.
+
+Engines (each takes a :class:`ClosedLoop`, an initial state and a time span):
+
+* :func:`run_continuous`: adaptive integration (SciPy's ``OdeSolver`` classes);
+* :func:`run_sampled`: a digital controller, input held between samples;
+* :func:`run_batch`: many initial states at once, fixed-step RK4, summaries only.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +14,51 @@ from typing import Any
 
 import numpy as np
 
+from labc.controllers.base import Controller
 from labc.errors import ScenarioError
+from labc.outcome import EXIT_CODES, Status, Stop
+from labc.plants.base import Plant
 from labc.scenario import Scenario
-from labc.simulate.continuous import simulate_continuous
-from labc.simulate.result import COLUMNS, Result, Singularity
-from labc.simulate.sampled import simulate_sampled
+from labc.simulate.batch import BatchOptions, BatchRecord, run_batch
+from labc.simulate.continuous import ContinuousOptions, run_continuous
+from labc.simulate.finish import finish_result
+from labc.simulate.loop import ClosedLoop
+from labc.simulate.record import RunRecord
+from labc.simulate.result import COLUMNS, Result
+from labc.simulate.sampled import SampledOptions, run_sampled
+
+#: Kept for code written against the first interface: the stop of a singular run.
+Singularity = Stop
 
 
-def simulate(scenario: Scenario, times: Any = None, progress: Any = None, **options: Any) -> Result:
+def closed_loop(scenario: Scenario, controller: Controller | None = None, plant: Plant | None = None) -> ClosedLoop:
+    """The closed loop of a scenario, with its own or the given controller and plant.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    controller : Controller, optional
+        Used instead of the one the scenario names (its ``[limits]`` are applied to it).
+    plant : Plant, optional
+        Used instead of ``[plant]``.
+    """
+    if controller is None:
+        controller = scenario.build_controller()
+    elif not isinstance(controller, Controller):
+        raise TypeError(f"controller: expected a labc.controllers.Controller instance, got {type(controller).__name__}")
+    elif scenario.law.u1_max is not None or scenario.law.u2_max is not None:
+        limits = {k: v for k, v in (("u1", scenario.law.u1_max), ("u2", scenario.law.u2_max)) if v is not None}
+        controller = controller.with_input_limits(limits)
+    if plant is None:
+        plant = scenario.build_plant()
+    elif not isinstance(plant, Plant):
+        raise TypeError(f"plant: expected a labc.plants.Plant instance, got {type(plant).__name__}")
+    return ClosedLoop(plant, controller, scenario.references(), scenario.task)
+
+
+def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, controller: Controller | None = None,
+             plant: Plant | None = None, **options: Any) -> Result:
     """Simulate a scenario's closed loop.
 
     Parameters
@@ -21,20 +66,27 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, **opti
     scenario : Scenario
         From :func:`labc.load_scenario` or :func:`labc.scenario_from_dict`.
     times : array_like, optional
-        Output times of the continuous simulator (ascending, within [0, duration]);
-        default: every ``simulation.output_step``. The sampled simulator outputs every sample.
+        Output times of the continuous engine (ascending, within [0, duration]);
+        default: every ``simulation.output_step``. The sampled engine outputs every sample
+        (or every ``output_step``, a multiple of the sample time).
     progress : callable, optional
-        Continuous simulator: called with the integrator's time now and then.
+        Called with the simulated time reached, now and then.
+    controller : Controller, optional
+        A controller to use instead of the scenario's (a user's own class, for instance).
+    plant : Plant, optional
+        A plant to use instead of the scenario's ``[plant]``; the scenario's initial state
+        is in chained coordinates and is mapped with ``plant.from_chained``.
     **options
         Overrides of the scenario's ``[simulation]`` keys, validated the same way:
         ``method``, ``rtol``, ``atol``, ``max_step``, ``output_step``, ``sample_time``,
-        ``derivatives``, ``on_singularity``, ``max_xi2_ez``.
+        ``derivatives``, ``on_singularity``, ``max_xi2_ez``, ``divergence_bound``, ``wall_time``.
 
     Returns
     -------
     Result
-        With ``status == "singular"`` and :attr:`Result.singularity` set when the run
-        stopped at a zero crossing of D (no exception: the partial data are kept).
+        ``status`` says how the run ended (:class:`labc.outcome.Status`); a run that did not
+        complete has ``stop`` set and keeps its partial data. Nothing is raised for a
+        singular, diverged, failed or interrupted run.
 
     Examples
     --------
@@ -42,22 +94,76 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, **opti
     >>> sc = labc.load_scenario("paper-tracking")
     >>> res = labc.simulate(sc, rtol=1e-8, atol=1e-10)
     >>> res.status
-    'completed'
+    <Status.COMPLETED: 'completed'>
     """
+    if not isinstance(scenario, Scenario):
+        raise ScenarioError(f"scenario: expected a labc.Scenario (from labc.load_scenario), got "
+                            f"{type(scenario).__name__}; load it with labc.load_scenario(path)")
     if options:
         scenario = scenario.with_simulation(**options)
-    if scenario.simulation.sampled:
+    loop = closed_loop(scenario, controller, plant)
+    sim = scenario.simulation
+    x0 = loop.plant.from_chained(np.array(scenario.initial_state, dtype=float))
+    span = (0.0, scenario.duration)
+    if sim.sampled:
         if times is not None:
             raise ScenarioError("times: the sampled simulator outputs one row per sample; leave times out "
                                 "or drop simulation.sample_time")
-        return simulate_sampled(scenario)
-    if times is not None:
-        times = np.asarray(times, dtype=float).ravel()
-        if (len(times) == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0)
-                or times[0] < 0 or times[-1] > scenario.duration):
-            raise ScenarioError(f"times: need ascending finite values within [0, duration = {scenario.duration:g}]; "
-                                "fix the array")
-    return simulate_continuous(scenario, times, progress)
+        record = run_sampled(loop, x0, span, SampledOptions(sim.sample_time, sim.on_singularity, sim.output_step,
+                                                            sim.divergence_bound), progress)
+    else:
+        if times is not None:
+            times = np.asarray(times, dtype=float).ravel()
+            if (len(times) == 0 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0)
+                    or times[0] < 0 or times[-1] > scenario.duration):
+                raise ScenarioError(f"times: need ascending finite values within [0, duration = "
+                                    f"{scenario.duration:g}]; fix the array")
+        record = run_continuous(loop, x0, span, continuous_options(scenario), times, progress)
+    return finish_result(loop, record, scenario.to_dict(), notes=reference_notes(scenario))
 
 
-__all__ = ["COLUMNS", "Result", "Singularity", "simulate", "simulate_continuous", "simulate_sampled"]
+def continuous_options(scenario: Scenario) -> ContinuousOptions:
+    """The continuous engine's settings from a scenario's ``[simulation]``."""
+    sim = scenario.simulation
+    return ContinuousOptions(method=sim.method, rtol=sim.rtol, atol=sim.atol, max_step=sim.max_step,
+                             output_step=sim.output_step, max_xi2_ez=sim.max_xi2_ez,
+                             divergence_bound=sim.divergence_bound, wall_time=sim.wall_time)
+
+
+def reference_notes(scenario: Scenario) -> list[str]:
+    """Warnings about the references: a given xi2_ref that is not admissible with xi1_ref, xi3_ref."""
+    ref = scenario.reference
+    if not all(k in ref for k in ("xi1", "xi2", "xi3")):
+        return []
+    x1, x2, x3 = scenario.references()
+    t = np.linspace(0.0, scenario.duration, 2001)
+    lhs, rhs = x3.derivatives(t, 2)[2], x2(t) * x1.derivatives(t, 2)[2]
+    residual = float(np.max(np.abs(lhs - rhs)))
+    scale = max(float(np.max(np.abs(lhs))), float(np.max(np.abs(rhs))), 1e-300)
+    if residual <= 1e-9 * scale:
+        return []
+    return [f"the references are not admissible: max |xi3_ref'' - xi2_ref xi1_ref''| = {residual:.3g} on the "
+            "horizon, so the errors cannot all vanish; give only one of xi2, xi3"]
+
+
+__all__ = [
+    "COLUMNS",
+    "EXIT_CODES",
+    "BatchOptions",
+    "BatchRecord",
+    "ClosedLoop",
+    "ContinuousOptions",
+    "Result",
+    "RunRecord",
+    "SampledOptions",
+    "Singularity",
+    "Status",
+    "Stop",
+    "closed_loop",
+    "continuous_options",
+    "finish_result",
+    "run_batch",
+    "run_continuous",
+    "run_sampled",
+    "simulate",
+]

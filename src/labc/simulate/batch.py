@@ -1,157 +1,304 @@
-"""Many closed loops at once: one state per row, the law evaluated on the whole batch.
+"""The batch engine: many closed loops at once, summarised while stepping.
 
-A fixed-step classical Runge-Kutta (RK4) integrates all members together, using the same
-vectorised law as every other simulator (:class:`labc.simulate.common.ClosedLoop`). Only
-summary metrics are kept per member (no time series), so thousands of runs fit in memory.
-A member whose sacrificed variable passes ``max_xi2_ez`` (or becomes non-finite), or, with
-the paper's ratio N/D, whose D changes sign within a step while N does not, is frozen and
-reported singular at that time, as the continuous simulator would stop it.
+All members are integrated together by classical Runge-Kutta (RK4) with a fixed step,
+through the same :class:`~labc.simulate.loop.ClosedLoop` (and so the same vectorised
+controller and plant) as every other engine. No time series is kept: after every step the
+signals go through :class:`~labc.analysis.metrics.RunSummary`, the reducer that also
+summarises single runs, so a batch member and a single run of the same scenario are
+judged by the same code.
+
+Zeros of the controller's denominator are those of the shared crossing analysis, one
+list per member (LABC: from its initial state, before the run); when a member's step
+passes one, it is judged with the member's numerator there (the state interpolated by the
+step's cubic Hermite polynomial), and a zero the law cannot pass stops that member as
+``singular`` at the zero, as the continuous engine would. Non-finite values and states or
+inputs past the divergence bound stop a member as ``diverged``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from labc.plants import chained_form_rhs
-from labc.simulate.common import ClosedLoop
+from labc.analysis.crossings import Zero, may_stop_run, stops_run
+from labc.analysis.metrics import TOLERANCE, RunSummary
+from labc.outcome import Status
+from labc.simulate.loop import ClosedLoop
+from labc.simulate.record import DIVERGENCE_BOUND, judge, rounding
 
-#: Default RK4 step of the batch simulator, seconds.
+#: Default RK4 step of the batch engine, seconds.
 DEFAULT_BATCH_STEP = 0.01
 
 
-@dataclass
-class BatchMetrics:
-    """Per-member outcome of :func:`simulate_batch` (arrays of length B).
+@dataclass(frozen=True)
+class BatchOptions:
+    """Settings of the batch engine.
 
     Attributes
     ----------
-    singular_at : ndarray
-        Time at which the member was stopped as singular (NaN if it was not).
-    converged : ndarray of bool
-        All of abs(e1), abs(e2), abs(e3) below ``tolerance`` at the end, and not singular.
-    settling_time : ndarray
-        Earliest time after which all errors stay below ``tolerance`` (NaN if never).
-    peak_u1, peak_u2 : ndarray
-        Largest abs(u1), abs(u2) seen.
-    final_error : ndarray, shape (B, 3)
-        abs(e1), abs(e2), abs(e3) at the end (e_i = xi_i,ref - xi_i, eq. (4)), or abs(xi_i)
-        when measured against the origin.
-    final_state : ndarray, shape (B, 6)
-        State at the end (at the stop, for a singular member).
+    step : float
+        RK4 step, seconds.
+    tolerance : float
+        Convergence and settling tolerance of the summaries.
+    divergence_bound : float
+        States and inputs past this magnitude stop a member as ``diverged``.
+    rtol, atol : float
+        Tolerances the zeros are judged at: those of the continuous runs the batch stands
+        for, so that a member and a single run reach the same verdict.
     """
 
-    singular_at: np.ndarray
-    converged: np.ndarray
-    settling_time: np.ndarray
-    peak_u1: np.ndarray
-    peak_u2: np.ndarray
-    final_error: np.ndarray
+    step: float = DEFAULT_BATCH_STEP
+    tolerance: float = TOLERANCE
+    divergence_bound: float = DIVERGENCE_BOUND
+    rtol: float = 1e-10
+    atol: float = 1e-12
+
+
+@dataclass
+class BatchRecord:
+    """What :func:`run_batch` returns: per-member outcome and summary (arrays of length B).
+
+    Attributes
+    ----------
+    status : ndarray of str
+        The :class:`~labc.outcome.Status` value of each member.
+    stop_time : ndarray
+        When a member that did not complete stopped (NaN otherwise).
+    quantity : ndarray of object
+        What stopped it (``"D"`` for a zero of LABC's denominator, the name of the signal
+        that ran away for a divergence), None otherwise.
+    summary : dict of str to ndarray
+        The :class:`~labc.analysis.metrics.RunSummary` metrics of each member.
+    zeros : list of list of Zero
+        The judged zeros each member met.
+    final_state : ndarray, shape (B, n_states)
+        State at the end (at the stop for a member that stopped).
+    simulator : dict
+        Engine and settings.
+    """
+
+    status: np.ndarray
+    stop_time: np.ndarray
+    quantity: np.ndarray
+    summary: dict[str, np.ndarray]
+    zeros: list[list[Zero]]
     final_state: np.ndarray
+    simulator: dict[str, Any] = field(default_factory=dict)
+
+    def fraction(self, status: str) -> float:
+        """Fraction of members that ended with ``status``."""
+        return float(np.mean(self.status == str(status))) if len(self.status) else 0.0
+
+    @property
+    def converged(self) -> np.ndarray:
+        """Members that completed with every target error below the tolerance."""
+        return np.asarray(self.summary["converged"], dtype=bool)
 
 
-def simulate_batch(
+def _member_zeros(loop: ClosedLoop, X0: np.ndarray, t0: float, t1: float) -> list[list[Zero]] | None:
+    """The zeros of the denominator for each member, from the shared crossing analysis (None: not predictable)."""
+    c = loop.controller
+    out: list[list[Zero]] = []
+    for i in range(X0.shape[0]):
+        trajectory = c.denominator_trajectory(loop.references.member(i), t0, loop.controller_state(X0[i]), t1)
+        if trajectory is None:
+            return None
+        out.append(trajectory.zeros())
+    return out
+
+
+def run_batch(
     loop: ClosedLoop,
     initial_states: np.ndarray,
-    duration: float,
-    *,
-    step: float = DEFAULT_BATCH_STEP,
-    max_xi2_ez: float = 1e4,
-    tolerance: float = 1e-3,
-    against_origin: bool = False,
+    t_span: tuple[float, float],
+    options: BatchOptions = BatchOptions(),
     progress: Callable[[int], None] | None = None,
-) -> BatchMetrics:
-    """Integrate B closed loops with fixed-step RK4 and return their metrics.
+) -> BatchRecord:
+    """Integrate B closed loops with fixed-step RK4 and summarise each.
 
     Parameters
     ----------
     loop : ClosedLoop
-        References (shared, or batched with a leading axis of length B), gains, law.
-    initial_states : ndarray, shape (B, 6)
-        One initial state per member.
-    duration : float
-        Horizon, seconds.
-    step : float
-        RK4 step, seconds.
-    max_xi2_ez : float
-        A member stops as singular when abs(xi2_ez) passes this.
-    tolerance : float
-        Error threshold of convergence and settling.
-    against_origin : bool
-        Measure the errors against the origin (positioning: the target) instead of the
-        references (which, for planned positioning, are the plan).
+        Plant, controller and references (shared, or batched with a leading axis of length B).
+    initial_states : ndarray, shape (B, n_states)
+        One initial plant state per member.
+    t_span : tuple of float
+        ``(t0, t1)``, seconds.
+    options : BatchOptions
+        Step, tolerances, bound.
     progress : callable, optional
-        Called with the number of steps done since the last call.
+        Called with the number of steps done since the previous call.
 
     Returns
     -------
-    BatchMetrics
+    BatchRecord
     """
     x = np.array(initial_states, dtype=float)
+    if x.ndim != 2 or x.shape[1] != loop.plant.n_states:
+        raise ValueError(f"initial_states: expected shape (B, {loop.plant.n_states}), got {x.shape}")
     B = x.shape[0]
-    n_steps = int(np.ceil(duration / step - 1e-9))
-    h = duration / n_steps
+    t0, t1 = float(t_span[0]), float(t_span[1])
+    n_steps = max(1, int(np.ceil((t1 - t0) / options.step - 1e-9)))
+    h = (t1 - t0) / n_steps
+    plant, controller = loop.plant, loop.controller
+    info = controller.singularity
+    bounded = info is None or info.bounded
+    bound = options.divergence_bound
+    predicted = _member_zeros(loop, x, t0, t1) if info is not None else None
+    next_zero = np.zeros(B, dtype=int)
+    seen: list[list[Zero]] = [[] for _ in range(B)]
+    status = np.full(B, Status.COMPLETED.value, dtype=object)
+    stop_time = np.full(B, np.nan)
+    quantity = np.full(B, None, dtype=object)
     alive = np.ones(B, dtype=bool)
-    singular_at = np.full(B, np.nan)
-    peak_u1, peak_u2 = np.zeros(B), np.zeros(B)
-    last_bad = np.zeros(B)  # last time any error was above the tolerance
+    summary = RunSummary.for_loop(loop, (B,), options.tolerance)
 
-    ratio = loop.law.sacrificed == "ratio"
+    def evaluate(t: float, states: np.ndarray):
+        with np.errstate(all="ignore"):
+            return loop.evaluate(t, states)
 
-    def rhs(t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        out = loop.control(t, y)
-        bad = ~np.isfinite(out.xi2_ez) | (np.abs(out.xi2_ez) > max_xi2_ez) | ~np.isfinite(out.u2)
-        u1 = np.where(bad, 0.0, out.u1)
-        u2 = np.where(bad, 0.0, out.u2)
-        return chained_form_rhs(y, u1, u2), bad, np.stack([u1, u2]), np.stack([out.D, out.N])
+    def diverged(t: float, states: np.ndarray, u: np.ndarray, history: tuple | None = None) -> None:
+        bad = alive & (~np.all(np.isfinite(states), axis=1) | np.any(np.abs(states) > bound, axis=1)
+                       | ~np.all(np.isfinite(u), axis=1) | np.any(np.abs(u) > bound, axis=1))
+        for i in np.flatnonzero(bad):
+            if history is not None and predicted is not None and _stopped_by_zero_ahead(
+                    loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options):
+                continue  # the run away is the approach to a zero of the denominator
+            names = (*plant.state_names, *plant.input_names)
+            values = np.concatenate([states[i], u[i]])
+            j = int(np.flatnonzero(~np.isfinite(values) | (np.abs(values) > bound))[0])
+            status[i], stop_time[i], quantity[i] = Status.DIVERGED.value, t, names[j]
+        alive[bad] = False
 
-    def crossed(*dn: np.ndarray) -> np.ndarray:
-        # A fixed step can jump over the pole of N/D: a sign change of D between stages
-        # while N keeps its sign is the singular crossing (as in the sampled simulator).
-        D = np.stack([v[0] for v in dn])
-        N = np.stack([v[1] for v in dn])
-        d_change = np.any(np.sign(D[1:]) != np.sign(D[:1]), axis=0)
-        n_same = np.all(np.sign(N[1:]) == np.sign(N[:1]), axis=0) & (N[0] != 0)
-        return d_change & n_same
-
-    def errors(t: float, y: np.ndarray) -> np.ndarray:
-        if against_origin:
-            return np.abs(y[:, :3])
-        r1 = loop.ref1.derivatives(t, 0)[0]
-        r3 = loop.ref3.derivatives(t, 0)[0]
-        r2 = loop.ref2.derivatives(t, 0)[0] if loop.ref2 is not None else 0.0
-        return np.abs(np.stack([r1 - y[:, 0], r2 - y[:, 1], r3 - y[:, 2]], axis=1))
-
+    step = evaluate(t0, x)
+    diverged(t0, x, step.u)
+    with np.errstate(all="ignore"):
+        summary.update({k: v[None] for k, v in loop.signals(t0, x, step).items()}, alive)
     chunk = max(1, n_steps // 200)
     reported = 0
-    for k in range(n_steps):
-        t = k * h
-        k1, bad1, u, dn1 = rhs(t, x)
-        k2, bad2, _, dn2 = rhs(t + h / 2, x + h / 2 * k1)
-        k3, bad3, _, dn3 = rhs(t + h / 2, x + h / 2 * k2)
-        k4, bad4, _, dn4 = rhs(t + h, x + h * k3)
-        bad = bad1 | bad2 | bad3 | bad4
-        if ratio:
-            bad |= crossed(dn1, dn2, dn3, dn4)
-        peak_u1 = np.where(alive & ~bad, np.maximum(peak_u1, np.abs(u[0])), peak_u1)
-        peak_u2 = np.where(alive & ~bad, np.maximum(peak_u2, np.abs(u[1])), peak_u2)
-        stop = alive & bad
-        singular_at[stop] = t
-        alive &= ~stop
-        x = np.where(alive[:, None], x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), x)
-        above = np.any(errors(t + h, x) >= tolerance, axis=1)
-        last_bad = np.where(alive & above, t + h, last_bad)
-        if progress is not None and (k + 1) % chunk == 0:
-            progress(chunk)
-            reported += chunk
-        if not alive.any():  # every member stopped: nothing left to integrate
-            break
+    t = t0
+    previous: tuple[np.ndarray, np.ndarray] | None = None  # state and derivative one step back
+    try:
+        for k in range(n_steps):
+            t = t0 + k * h
+            with np.errstate(all="ignore"):
+                k1 = plant.rhs(t, x, step.u)
+                k2 = plant.rhs(t + h / 2, x + h / 2 * k1, evaluate(t + h / 2, x + h / 2 * k1).u)
+                k3 = plant.rhs(t + h / 2, x + h / 2 * k2, evaluate(t + h / 2, x + h / 2 * k2).u)
+                k4 = plant.rhs(t + h, x + h * k3, evaluate(t + h, x + h * k3).u)
+                x_new = np.where(alive[:, None], x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), x)
+            step_new = evaluate(t + h, x_new)
+            if info is not None:
+                if predicted is not None:
+                    _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity,
+                                   (t, h, x, k1, previous), bounded, options)
+                else:
+                    _sign_changes(loop, step, step_new, seen, alive, status, stop_time, quantity, t, h, x, x_new,
+                                  bounded, options)
+                # A member stopped at a zero in this step keeps its state from before the zero.
+                newly = (status == Status.SINGULAR.value) & (stop_time >= t)
+                x_new[newly] = x[newly]
+            diverged(t + h, x_new, step_new.u, (t, h, x, k1, previous))
+            with np.errstate(all="ignore"):
+                summary.update({key: v[None] for key, v in loop.signals(t + h, x_new, step_new).items()}, alive)
+            previous = (x, k1)
+            x, step = x_new, step_new
+            if progress is not None and (k + 1) % chunk == 0:
+                progress(chunk)
+                reported += chunk
+            if not alive.any():
+                break
+    except KeyboardInterrupt:
+        status[alive] = Status.INTERRUPTED.value
+        stop_time[alive] = t
+        alive[:] = False
     if progress is not None and reported < n_steps:
         progress(n_steps - reported)
-    final = errors(duration, x)
-    converged = alive & np.all(final < tolerance, axis=1)
-    settling = np.where(converged, last_bad, np.nan)
-    return BatchMetrics(singular_at=singular_at, converged=converged, settling_time=settling, peak_u1=peak_u1,
-                        peak_u2=peak_u2, final_error=final, final_state=x)
+    metrics = summary.result(status == Status.COMPLETED.value)
+    return BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
+                       zeros=seen, final_state=x,
+                       simulator={"kind": "batch", "integrator": "RK4", "step": h, "members": B,
+                                  "verdict_rtol": options.rtol, "verdict_atol": options.atol})
+
+
+def _hermite(x0: np.ndarray, f0: np.ndarray, x1: np.ndarray, f1: np.ndarray, h: float, s: float) -> np.ndarray:
+    """Cubic Hermite polynomial through (x0, f0) at 0 and (x1, f1) at h, at ``s h`` (``s`` may exceed 1)."""
+    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
+    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    return h00 * x0 + h10 * h * f0 + h01 * x1 + h11 * h * f1
+
+
+def _state_at(i: int, tc: float, history: tuple) -> np.ndarray:
+    """Member i's state at ``tc`` within the coming step, from the two step ends before it.
+
+    The step that contains a pole is not trusted: the cubic through the last two regular
+    step ends (values and derivatives) is extended to ``tc`` instead (a first-order Taylor
+    step on the very first step).
+    """
+    t, h, x, k1, previous = history
+    if previous is None:
+        return x[i] + (tc - t) * k1[i]
+    x_prev, f_prev = previous
+    return _hermite(x_prev[i], f_prev[i], x[i], k1[i], h, 1.0 + (tc - t) / h)
+
+
+def _judge_member(loop, z: Zero, i: int, history: tuple, options) -> Zero:
+    t = history[0]
+    return judge(loop, z, max(z.time, t), _state_at(i, z.time, history), options.rtol, options.atol,
+                 references=loop.references.member(i))
+
+
+def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity, history, bounded,
+                   options) -> None:
+    """Judge the predicted zeros each member passes in (t, t + h]; stop members that cannot pass one."""
+    t, h = history[0], history[1]
+    for i in np.flatnonzero(alive):
+        zeros = predicted[i]
+        while next_zero[i] < len(zeros) and zeros[next_zero[i]].time <= t + h:
+            z = _judge_member(loop, zeros[next_zero[i]], i, history, options)
+            next_zero[i] += 1
+            seen[i].append(z)
+            if stops_run(z, bounded):
+                alive[i] = False
+                status[i], stop_time[i] = Status.SINGULAR.value, z.time
+                quantity[i] = loop.controller.singularity.denominator
+                break
+
+
+def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
+                           options) -> bool:
+    """A member whose state ran away next to its coming zero stops there if the zero may stop a run."""
+    t, h = history[0], history[1]
+    zeros = predicted[i]
+    if next_zero[i] >= len(zeros) or zeros[next_zero[i]].time > t + 2 * h:
+        return False
+    z = _judge_member(loop, zeros[next_zero[i]], i, history, options)
+    if not may_stop_run(z, bounded):
+        return False
+    next_zero[i] += 1
+    seen[i].append(z)
+    status[i], stop_time[i] = Status.SINGULAR.value, z.time
+    quantity[i] = loop.controller.singularity.denominator
+    return True
+
+
+def _sign_changes(loop, step, step_new, seen, alive, status, stop_time, quantity, t, h, x, x_new, bounded,
+                  options) -> None:
+    """Zeros of the denominator between step ends (controllers without a prediction)."""
+    info = loop.controller.singularity
+    d0 = np.asarray(step.evaluation.signals[info.denominator], dtype=float)
+    d1 = np.asarray(step_new.evaluation.signals[info.denominator], dtype=float)
+    definite = (np.abs(d0) > rounding(d0)) & (np.abs(d1) > rounding(d1))
+    for i in np.flatnonzero(alive & definite & (np.sign(d0) != np.sign(d1))):
+        s = d0[i] / (d0[i] - d1[i])
+        tc = t + s * h
+        z = Zero("crossing", float(tc), float(tc), slope=float((d1[i] - d0[i]) / h))
+        zj = judge(loop, z, tc, x[i] + s * (x_new[i] - x[i]), options.rtol, options.atol,
+                   references=loop.references.member(i))
+        seen[i].append(zj)
+        if stops_run(zj, bounded):
+            alive[i] = False
+            status[i], stop_time[i], quantity[i] = Status.SINGULAR.value, tc, info.denominator

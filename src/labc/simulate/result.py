@@ -9,57 +9,24 @@ from typing import Any
 
 import numpy as np
 
-#: Column order of ``timeseries.csv`` (and of :attr:`Result.signals`). e_i = xi_i,ref - xi_i (4).
+from labc.errors import LabcError
+from labc.outcome import Status, Stop
+
+#: Columns of a run of the LABC controller on the chained form (``timeseries.csv``).
+#: Other plants and controllers name their own (:attr:`Result.columns`).
+#: e_i = xi_i,ref - xi_i (4).
 COLUMNS: tuple[str, ...] = (
     "t", "xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot",
     "xi1_ref", "xi2_ref", "xi3_ref", "xi2_ez", "D", "N", "u1", "u2", "e1", "e2", "e3",
 )  # fmt: skip
 
+#: File names a run writes into its folder.
+TIMESERIES_FILE = "timeseries.csv"
+RESULT_FILE = "result.json"
 
-@dataclass(frozen=True)
-class Singularity:
-    """A zero crossing of D = xi1'' at which N does not vanish (xi2_ez = N/D unbounded).
 
-    Attributes
-    ----------
-    time : float
-        Estimated time of the zero crossing of D, seconds.
-    detected_at : float
-        Time at which the simulator detected it (the continuous simulator stops a little
-        before the crossing, where |xi2_ez| reaches ``max_xi2_ez``).
-    state : list of float
-        Plant state at ``detected_at``.
-    D, N : float
-        Denominator and numerator of (13) at ``detected_at``.
-    """
-
-    time: float
-    detected_at: float
-    state: list[float]
-    D: float
-    N: float
-
-    def message(self) -> str:
-        """One line for people: when, where, why, and what to do."""
-        xi = ", ".join(f"{v:.6g}" for v in self.state[:3])
-        xd = ", ".join(f"{v:.6g}" for v in self.state[3:])
-        if self.D == 0.0:
-            what = ("D = N = 0: xi2_ez = N/D is undetermined" if self.N == 0.0
-                    else f"D = xi1'' is zero while N = {self.N:.3e}, so xi2_ez = N/D is infinite")
-            return (f"singularity at t = {self.time:.4f} s: {what} (the paper's Remark 2); xi = ({xi}), "
-                    f"xi_dot = ({xd}); a constant xi1 reference started on gives D = 0: give xi1_ref a non-zero "
-                    "second derivative, start off it, or use a [plan]")
-        return (
-            f"singularity at t = {self.time:.4f} s: D = xi1'' crosses zero while N = {self.N:.3e} does not "
-            f"vanish, so xi2_ez = N/D is unbounded (the paper's Remark 2); at t = {self.detected_at:.4f} s "
-            f"xi = ({xi}), xi_dot = ({xd}), D = {self.D:.3e}; try other gains or initial state, "
-            "or the sampled controller with simulation.on_singularity = 'continue'"
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-data form for JSON."""
-        return {"time": self.time, "detected_at": self.detected_at, "state": list(self.state), "D": self.D,
-                "N": self.N, "message": self.message()}
+class ResultFileError(LabcError, ValueError):
+    """A result folder or file cannot be read back (the message names it and why)."""
 
 
 @dataclass
@@ -69,29 +36,38 @@ class Result:
     Attributes
     ----------
     signals : dict of str to ndarray
-        One array per name in :data:`COLUMNS`, all of the same length.
+        One array per column, all of the same length.
     scenario : dict
         The resolved scenario (every default filled in).
     metadata : dict
-        Package version, git revision when known, simulator, creation time.
-    status : str
-        ``"completed"`` or ``"singular"`` (stopped at a singularity).
-    singularity : Singularity or None
-        The singularity that stopped the run.
-    d_crossings : list of dict
-        Zero crossings of D seen during the run (sampled runs go through them), each with
-        ``time``, ``N`` and ``singular`` (False when N vanishes there too).
+        Package version, git revision when known, simulator, plant, controller, creation time.
+    status : Status
+        How the run ended (see :mod:`labc.outcome`).
+    stop : Stop or None
+        Why and when it ended, when it did not complete.
+    crossings : list of dict
+        Every zero of the controller's denominator the run met (LABC: D = xi1''), each
+        with ``time``, ``kind``, ``N``, ``verdict`` (singular, removable, undetermined).
     summary : dict
-        Scalar metrics (see :func:`labc.analysis.metrics.summary_metrics`).
+        Scalar metrics (:mod:`labc.analysis.metrics`), the status and the crossing counts.
+    notes : list of str
+        What a reader should know besides the status.
+    columns : tuple of str
+        Column order of :attr:`signals` (and of ``timeseries.csv``).
     """
 
     signals: dict[str, np.ndarray]
     scenario: dict[str, Any]
     metadata: dict[str, Any]
-    status: str = "completed"
-    singularity: Singularity | None = None
-    d_crossings: list[dict[str, Any]] = field(default_factory=list)
+    status: Status = Status.COMPLETED
+    stop: Stop | None = None
+    crossings: list[dict[str, Any]] = field(default_factory=list)
     summary: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    columns: tuple[str, ...] = COLUMNS
+
+    def __post_init__(self) -> None:
+        self.status = Status(self.status)
 
     @property
     def t(self) -> np.ndarray:
@@ -100,64 +76,133 @@ class Result:
 
     @property
     def completed(self) -> bool:
-        """True when the run reached the end of the horizon."""
-        return self.status == "completed"
+        """True when the run reached the end of the horizon without running away."""
+        return self.status == Status.COMPLETED
+
+    @property
+    def singularity(self) -> Stop | None:
+        """The stop of a singular run (None otherwise)."""
+        return self.stop if self.status == Status.SINGULAR else None
+
+    @property
+    def d_crossings(self) -> list[dict[str, Any]]:
+        """Alias of :attr:`crossings` (the zeros of D, for the LABC controller)."""
+        return self.crossings
+
+    @property
+    def message(self) -> str:
+        """One line: how the run ended."""
+        if self.stop is not None:
+            return self.stop.message
+        return f"completed at t = {float(self.t[-1]):.4f} s"
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.signals[name]
 
     def to_pandas(self):  # -> pandas.DataFrame (import kept lazy: pandas is slow to import)
-        """Return the time series as a ``pandas.DataFrame`` with the columns of :data:`COLUMNS`."""
+        """Return the time series as a ``pandas.DataFrame`` with the columns of :attr:`columns`."""
         import pandas as pd
 
-        return pd.DataFrame({name: self.signals[name] for name in COLUMNS})
+        return pd.DataFrame({name: self.signals[name] for name in self.columns})
+
+    def plot(self, kind: str = "states"):
+        """A matplotlib Figure of the run: ``kind`` is ``"states"``, ``"errors"``, ``"inputs"`` or ``"diagnostics"``.
+
+        See :func:`labc.report.figures.plot_result`.
+        """
+        from labc.report.figures import plot_result
+
+        return plot_result(self, kind)
 
     def diagnosis(self) -> dict[str, Any]:
-        """Status, singularity and D crossings as plain data."""
+        """Status, stop, zero crossings and notes as plain data."""
+        stop = None if self.stop is None else self.stop.to_dict()
         return {
-            "status": self.status,
-            "singularity": None if self.singularity is None else self.singularity.to_dict(),
-            "d_crossings": self.d_crossings,
+            "status": self.status.value,
+            "message": self.message,
+            "stop": stop,
+            "singularity": stop if self.status == Status.SINGULAR else None,
+            "d_crossings": self.crossings,
+            "notes": list(self.notes),
         }
 
+    def payload(self) -> dict[str, Any]:
+        """What ``result.json`` holds."""
+        return {"scenario": self.scenario, "metadata": self.metadata, "summary": self.summary,
+                "diagnosis": self.diagnosis(), "columns": list(self.columns)}
+
+    def csv_text(self) -> str:
+        """``timeseries.csv`` as text (header :attr:`columns`, full double precision)."""
+        import io
+
+        table = np.column_stack([np.asarray(self.signals[name], dtype=float) for name in self.columns])
+        buffer = io.StringIO()
+        np.savetxt(buffer, table, delimiter=",", header=",".join(self.columns), comments="", fmt="%.17g")
+        return buffer.getvalue()
+
+    def json_text(self) -> str:
+        """``result.json`` as text (strict JSON: non-finite numbers become null)."""
+        return json.dumps(_jsonable(self.payload()), indent=2, allow_nan=False) + "\n"
+
     def to_csv(self, path: str | Path) -> Path:
-        """Write ``timeseries.csv`` (header :data:`COLUMNS`, full double precision)."""
+        """Write ``timeseries.csv`` to ``path``."""
         path = Path(path)
-        table = np.column_stack([self.signals[name] for name in COLUMNS])
-        np.savetxt(path, table, delimiter=",", header=",".join(COLUMNS), comments="", fmt="%.17g")
+        path.write_text(self.csv_text(), encoding="utf-8")
         return path
 
     def to_json(self, path: str | Path) -> Path:
-        """Write ``result.json``: resolved scenario, metadata, summary metrics, diagnosis."""
+        """Write ``result.json`` to ``path``: resolved scenario, metadata, summary, diagnosis."""
         path = Path(path)
-        payload = {
-            "scenario": self.scenario,
-            "metadata": self.metadata,
-            "summary": self.summary,
-            "diagnosis": self.diagnosis(),
-        }
-        path.write_text(json.dumps(_jsonable(payload), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        path.write_text(self.json_text(), encoding="utf-8")
         return path
 
     @classmethod
-    def read(cls, csv_path: str | Path, json_path: str | Path) -> "Result":
-        """Read a result back from the ``timeseries.csv`` and ``result.json`` it wrote."""
-        with open(csv_path, encoding="utf-8") as fh:
-            header = fh.readline().strip().split(",")
-        if tuple(header) != COLUMNS:
-            raise ValueError(f"{csv_path}: header is not the labc timeseries header; expected {','.join(COLUMNS)}")
+    def read(cls, folder_or_csv: str | Path, json_path: str | Path | None = None) -> "Result":
+        """Read a result back from the folder a run wrote (or from its CSV and JSON files).
+
+        Parameters
+        ----------
+        folder_or_csv : str or Path
+            The run's folder (holding ``timeseries.csv`` and ``result.json``), or the CSV file.
+        json_path : str or Path, optional
+            The JSON file, when the first argument is the CSV file.
+
+        Raises
+        ------
+        ResultFileError
+            A file is missing, unreadable, or not what a labc run writes.
+        """
+        first = Path(folder_or_csv)
+        if json_path is None:
+            if not first.is_dir():
+                raise ResultFileError(f"{first}: not a folder; give the folder a run wrote, or its CSV and JSON files")
+            csv_path, json_path = first / TIMESERIES_FILE, first / RESULT_FILE
+        else:
+            csv_path, json_path = first, Path(json_path)
+        try:
+            payload = json.loads(Path(json_path).read_text(encoding="utf-8"))
+            with open(csv_path, encoding="utf-8") as fh:
+                header = tuple(fh.readline().strip().split(","))
+        except FileNotFoundError as exc:
+            raise ResultFileError(f"{exc.filename}: no such file; a run writes {TIMESERIES_FILE} and "
+                                  f"{RESULT_FILE}") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ResultFileError(f"{json_path} or {csv_path}: cannot be read ({exc})") from None
+        expected = tuple(payload.get("columns") or COLUMNS)
+        if header != expected or header[:1] != ("t",):
+            raise ResultFileError(f"{csv_path}: header {','.join(header)[:80]!r} is not the one {json_path} "
+                                  f"describes ({','.join(expected)[:80]})")
         table = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-        signals = {name: table[:, i].copy() for i, name in enumerate(COLUMNS)}
-        payload = json.loads(Path(json_path).read_text(encoding="utf-8"))
+        if table.shape[1] != len(header):
+            raise ResultFileError(f"{csv_path}: rows have {table.shape[1]} values for {len(header)} columns")
+        signals = {name: table[:, i].copy() for i, name in enumerate(header)}
         diag = payload["diagnosis"]
-        sing = diag.get("singularity")
-        singularity = None
-        if sing is not None:
-            singularity = Singularity(time=sing["time"], detected_at=sing["detected_at"], state=sing["state"],
-                                      D=sing["D"], N=sing["N"])
-        return cls(signals=signals, scenario=payload["scenario"], metadata=payload["metadata"],
-                   status=diag["status"], singularity=singularity, d_crossings=diag.get("d_crossings", []),
-                   summary=payload.get("summary", {}))
+        stop = diag.get("stop") or diag.get("singularity")
+        status = Status(diag["status"])
+        return cls(signals=signals, scenario=payload["scenario"], metadata=payload["metadata"], status=status,
+                   stop=None if stop is None else Stop.from_dict({"status": status.value, **stop}),
+                   crossings=diag.get("d_crossings", []), summary=payload.get("summary", {}),
+                   notes=diag.get("notes", []), columns=header)
 
 
 def _jsonable(value: Any) -> Any:
@@ -168,6 +213,8 @@ def _jsonable(value: Any) -> Any:
         return [_jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
         return _jsonable(value.tolist())
+    if isinstance(value, Status):
+        return value.value
     if isinstance(value, np.generic):
         value = value.item()
     if isinstance(value, float) and not np.isfinite(value):

@@ -1,105 +1,210 @@
-"""Sampled (digital) closed loop: controls computed every T0 and held in between.
+"""The sampled (digital) engine: the controller evaluated every T0, its input held in between.
 
-Between samples the plant is advanced by its exact zero-order-hold flow
-(:func:`labc.plants.zero_order_hold_step`), so the only approximation is the one a real
-digital controller makes. xi2_ez' and xi2_ez'' are either the exact closed-loop
-derivatives at the sample instant, or backward differences of past xi2_ez samples, as a
-discrete derivative block would produce. Start-up of the backward differences:
+Between samples the plant is advanced by :meth:`Plant.hold_step` (for the chained form the
+exact zero-order-hold flow, so the only approximation is the one a real digital controller
+makes). The controller's memory is handed back at every sample: a digital LABC controller
+keeps its backward differences there, not in this engine.
 
-* sample 0: xi2_ez' = 0 and xi2_ez'' = 0 (no history yet);
-* sample 1: xi2_ez' = (z1 - z0)/T0, xi2_ez'' = 0;
-* sample k >= 2: xi2_ez' = (z_k - z_{k-1})/T0, xi2_ez'' = (z_k - 2 z_{k-1} + z_{k-2})/T0^2.
+A sign change of the controller's denominator between two samples is a zero of it,
+judged by the shared verdict (:mod:`labc.analysis.crossings`) with the numerator
+interpolated there. With ``on_singularity = "stop"`` the run ends at the first zero the
+law cannot pass; with ``"continue"`` it runs through (a sampled controller can: it never
+evaluates the law at the zero itself) and lists every zero.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from labc.controllers import second_input
-from labc.plants import zero_order_hold_step
-from labc.scenario import Scenario
-from labc.simulate.common import ClosedLoop, crossing_between, finish_result, output_signals
-from labc.simulate.result import Result, Singularity
-from labc.simulate.singularity import locate_d_crossing
+from labc.analysis.crossings import Zero, stops_run
+from labc.controllers.base import Evaluation
+from labc.errors import ScenarioError
+from labc.outcome import Status, Stop
+from labc.simulate.loop import ClosedLoop, LoopStep
+from labc.simulate.record import (
+    DIVERGENCE_BOUND,
+    RunRecord,
+    divergence_stop,
+    first_bad,
+    rounding,
+    sample_zeros,
+    singular_stop,
+)
+
+SINGULARITY_ACTIONS = ("stop", "continue")
 
 
-def sample_times(duration: float, sample_time: float) -> np.ndarray:
-    """Sample instants 0, T0, 2 T0, ... up to ``duration`` (inclusive when it is a multiple)."""
-    n = int(np.floor(duration / sample_time + 1e-9))
-    return np.arange(n + 1) * sample_time
+@dataclass(frozen=True)
+class SampledOptions:
+    """Settings of the sampled engine.
+
+    Attributes
+    ----------
+    sample_time : float
+        T0, seconds.
+    on_singularity : str
+        ``"stop"`` at the first zero of the denominator the law cannot pass, or ``"continue"``.
+    output_step : float or None
+        Spacing of the output rows: a multiple of ``sample_time`` (default: every sample).
+        The summary is computed on every sample either way.
+    divergence_bound : float
+        States and inputs past this magnitude end the run as ``diverged``.
+    """
+
+    sample_time: float
+    on_singularity: str = "stop"
+    output_step: float | None = None
+    divergence_bound: float = DIVERGENCE_BOUND
 
 
-def simulate_sampled(scenario: Scenario) -> Result:
-    """Simulate the digital LABC controller of a scenario (``simulation.sample_time`` = T0).
+def sample_times(t0: float, t1: float, sample_time: float) -> np.ndarray:
+    """Sample instants t0, t0 + T0, ... up to ``t1`` (inclusive when it is a multiple)."""
+    n = int(np.floor((t1 - t0) / sample_time + 1e-9))
+    return t0 + np.arange(n + 1) * sample_time
 
-    A sign change of D between two samples is a zero crossing; it is singular when N does
-    not change sign in the same interval. With ``on_singularity = "stop"`` the run ends at
-    the first singular crossing; with ``"continue"`` it goes on and lists every crossing.
-    Non-finite controls (D exactly zero at a sample) always stop the run.
+
+def output_stride(sample_time: float, output_step: float | None) -> int:
+    """Samples per output row; ``output_step`` must be a whole multiple of ``sample_time``."""
+    if output_step is None:
+        return 1
+    m = int(round(output_step / sample_time))
+    if m < 1 or abs(m * sample_time - output_step) > 1e-9 * output_step:
+        raise ScenarioError(f"simulation.output_step: {output_step:g} is not a whole multiple of simulation.sample_time "
+                            f"= {sample_time:g}; use a multiple such as {max(m, 1) * sample_time:g}, or leave it out "
+                            "(one row per sample)")
+    return m
+
+
+def run_sampled(
+    loop: ClosedLoop,
+    x0: np.ndarray,
+    t_span: tuple[float, float],
+    options: SampledOptions,
+    progress: Callable[[float], None] | None = None,
+) -> RunRecord:
+    """Simulate a digital controller on a plant from ``x0`` over ``t_span``.
 
     Parameters
     ----------
-    scenario : Scenario
-        Validated scenario with ``simulation.sample_time`` set.
+    loop : ClosedLoop
+        Plant, controller and references.
+    x0 : ndarray, shape (n_states,)
+        Initial plant state.
+    t_span : tuple of float
+        ``(t0, t1)``, seconds.
+    options : SampledOptions
+        Sample time, what to do at a singularity, output spacing.
+    progress : callable, optional
+        Called with the time reached, about a hundred times per run.
 
     Returns
     -------
-    Result
-        One row per sample instant; u1, u2 are the values held from that instant on.
+    RunRecord
+        One row per sample (or per ``output_step``): u is the input held from that instant.
     """
-    sim = scenario.simulation
-    T0 = float(sim.sample_time)
-    loop = ClosedLoop.of(scenario)
-    gains = scenario.gains
-    t = sample_times(scenario.duration, T0)
-    r1_all, r3_all = loop.reference_derivatives(t)
+    T0 = float(options.sample_time)
+    if not T0 > 0:
+        raise ScenarioError(f"simulation.sample_time: {T0!r} must be > 0")
+    if options.on_singularity not in SINGULARITY_ACTIONS:
+        raise ScenarioError(f"simulation.on_singularity: {options.on_singularity!r}; use 'stop' or 'continue'")
+    controller = loop.controller
+    sample_period = getattr(controller, "sample_time", None)
+    if sample_period is not None and abs(sample_period - T0) > 1e-12 * T0:
+        raise ScenarioError(f"the controller was designed for T0 = {sample_period:g} s but the engine samples every "
+                            f"{T0:g} s; use the same sample time")
+    stride = output_stride(T0, options.output_step)
+    t0, t1 = float(t_span[0]), float(t_span[1])
+    t = sample_times(t0, t1, T0)
     n = len(t)
-    states = np.empty((n, 6))
-    cols = {name: np.full(n, np.nan) for name in ("u1", "u2", "D", "N", "xi2_ez")}
-    states[0] = scenario.initial_state
-    history: list[float] = []
-    crossings: list[dict] = []
-    singularity = None
+    nx, nu = loop.plant.n_states, loop.plant.n_inputs
+    X = np.full((n, nx), np.nan)
+    U = np.full((n, nu), np.nan)
+    S = {name: np.full(n, np.nan) for name in controller.signal_names}
+    X[0] = np.asarray(x0, dtype=float)
+    info = controller.singularity
+    bounded = info is None or info.bounded
+    structural = controller.structurally_removable(loop.references) if info is not None else False
+    num_err = np.full(n, np.nan)
+
+    def errors_of_numerator(a: int, b: int) -> np.ndarray:
+        """The numerator's error at samples a..b-1 (exact flow: rounding only), computed once."""
+        todo = np.flatnonzero(np.isnan(num_err[a:b])) + a
+        if len(todo):
+            refs = loop.reference_derivatives(t[todo])
+            num_err[todo] = controller.numerator_error(t[todo], loop.controller_state(X[todo]), refs, 0.0, 0.0)
+        return num_err[a:b]
+    memory = controller.initial_memory(t0, loop.controller_state(X[0]))
+    stop: Stop | None = None
+    status = Status.COMPLETED
+    bound = options.divergence_bound
     last = n - 1
-    for k in range(n):
-        x = states[k]
-        sv = loop.sacrificed_variable(t[k], x)
-        z = float(sv.xi2_ez)
-        if sim.derivatives == "exact":
-            zd, zdd = float(sv.xi2_ez_dot), float(sv.xi2_ez_ddot)
-        else:
-            zd = (z - history[-1]) / T0 if len(history) >= 1 else 0.0
-            zdd = (z - 2 * history[-1] + history[-2]) / T0**2 if len(history) >= 2 else 0.0
-        history = (history + [z])[-2:]
-        u1 = float(sv.u1)
-        u2 = float(second_input(x, z, zd, zdd, gains, scenario.law.u2_max))
-        cols["u1"][k], cols["u2"][k], cols["D"][k], cols["N"][k], cols["xi2_ez"][k] = u1, u2, sv.D, sv.N, z
-        if k > 0 and np.sign(cols["D"][k]) != np.sign(cols["D"][k - 1]):
-            crossing = crossing_between(t[k - 1], t[k], cols["D"][k - 1], cols["D"][k], cols["N"][k - 1],
-                                        cols["N"][k])
-            crossings.append(crossing)
-            if crossing["singular"] and sim.on_singularity == "stop" and singularity is None:
-                singularity = _singularity(t[k - 1], states[k - 1], cols, k - 1, crossing["time"])
-                last = k
+    last_definite = -1
+    every = max(1, n // 100)
+    try:
+        for k in range(n):
+            with np.errstate(all="ignore"):
+                step = loop.evaluate(t[k], X[k], memory)
+            memory = step.evaluation.memory
+            U[k] = step.u
+            for name in S:
+                S[name][k] = float(np.asarray(step.evaluation.signals[name]).reshape(-1)[0])
+            if info is not None:
+                den, num = S[info.denominator], S[info.numerator]
+                definite = np.isfinite(den[k]) and abs(den[k]) > rounding(den[k])
+                if definite and last_definite >= 0 and np.sign(den[k]) != np.sign(den[last_definite]):
+                    a = last_definite
+                    for z in sample_zeros(t[a:k + 1], den[a:k + 1], num[a:k + 1], errors_of_numerator(a, k + 1),
+                                          rounding(den[a:k + 1]), structural):
+                        if stops_run(z, bounded) and options.on_singularity == "stop":
+                            stop = singular_stop(loop, z, float(t[k - 1]), X[k - 1], float(den[k - 1]),
+                                                 float(num[k - 1]))
+                            break
+                    if stop is not None:
+                        status, last = Status.SINGULAR, k
+                        break
+                if definite:
+                    last_definite = k
+                if not np.all(np.isfinite(step.u)) and not definite and np.isfinite(den[k]):
+                    # The law divides by a denominator that is zero at this very sample.
+                    z = Zero("tangency", float(t[k]), float(t[k]), noise=float(rounding(den[k])))
+                    z = z.judged(float(num[k]), float(errors_of_numerator(k, k + 1)[0]), structural)
+                    if z.verdict == "removable":
+                        z = Zero(z.kind, z.time, z.end, noise=z.noise, numerator=z.numerator,
+                                 numerator_noise=z.numerator_noise, verdict="undetermined")
+                    stop, status, last = singular_stop(loop, z, float(t[k]), X[k], float(den[k]), float(num[k])), \
+                        Status.SINGULAR, k
+                    break
+            bad = first_bad(loop.plant.state_names, X[k], bound) or first_bad(loop.plant.input_names, U[k], bound)
+            if bad is not None:
+                stop, status, last = divergence_stop(float(t[k]), *bad, bound, X[k]), Status.DIVERGED, k
                 break
-        if not (np.isfinite(u1) and np.isfinite(u2)):
-            crossing_time = locate_d_crossing(loop, float(t[k]), float(x[0]), float(x[3]), scenario.duration + 10)
-            singularity = _singularity(t[k], x, cols, k, float(t[k]) if crossing_time is None else crossing_time)
-            last = k
-            break
-        if k + 1 < n:
-            states[k + 1] = zero_order_hold_step(x, u1, u2, t[k + 1] - t[k])
+            if k + 1 < n:
+                X[k + 1] = loop.plant.hold_step(float(t[k]), X[k], U[k], float(t[k + 1] - t[k]))
+            if progress is not None and k % every == 0:
+                progress(float(t[k]))
+    except KeyboardInterrupt:
+        last = max(k - 1, 0)
+        status = Status.INTERRUPTED
+        stop = Stop(Status.INTERRUPTED, float(t[last]), f"interrupted by the user at t = {t[last]:.4f} s; the samples "
+                    "computed so far are kept", detected_at=float(t[last]))
     keep = slice(0, last + 1)
-    signals = output_signals(
-        loop, t[keep], states[keep], u1=cols["u1"][keep], u2=cols["u2"][keep], D=cols["D"][keep],
-        N=cols["N"][keep], xi2_ez=cols["xi2_ez"][keep], r1=r1_all[:, keep], r3=r3_all[:, keep],
-    )
-    simulator = {"kind": "sampled", "sample_time": T0, "derivatives": sim.derivatives,
-                 "plant_integration": "exact zero-order-hold flow"}
-    return finish_result(scenario, signals, simulator, singularity, crossings)
-
-
-def _singularity(t_k: float, x: np.ndarray, cols: dict, k: int, time: float) -> Singularity:
-    return Singularity(time=float(time), detected_at=float(t_k),
-                       state=[float(v) for v in x], D=float(cols["D"][k]), N=float(cols["N"][k]))
+    rows = LoopStep(u=U[keep], evaluation=Evaluation(u=U[keep], signals={k: v[keep] for k, v in S.items()}))
+    with np.errstate(all="ignore"):
+        every_sample = loop.signals(t[keep], X[keep], rows)
+    zeros: list[Zero] = []
+    if info is not None:
+        den, num = S[info.denominator][keep], S[info.numerator][keep]
+        zeros = sample_zeros(t[keep], den, num, errors_of_numerator(0, last + 1), rounding(den), structural)
+    out_idx = np.arange(0, last + 1, stride)
+    if out_idx[-1] != last:
+        out_idx = np.append(out_idx, last)  # the last sample (and a stop) is always written
+    signals = {name: values[out_idx] for name, values in every_sample.items()}
+    simulator = {"kind": "sampled", "sample_time": T0, "derivatives": getattr(controller, "derivatives", None),
+                 "plant_integration": "exact zero-order-hold flow" if loop.plant.is_chained else
+                 f"{loop.plant.hold_substeps} RK4 sub-steps per sample",
+                 "output_step": options.output_step}
+    return RunRecord(signals=signals, status=status, stop=stop, zeros=zeros, simulator=simulator,
+                     summary_signals=every_sample if stride > 1 else None)

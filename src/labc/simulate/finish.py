@@ -1,0 +1,51 @@
+"""From an engine's :class:`~labc.simulate.record.RunRecord` to a :class:`~labc.simulate.result.Result`.
+
+One place computes a run's summary (:func:`labc.analysis.metrics.summary_metrics`), counts
+its zero crossings and writes its metadata, whatever engine made it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from labc.analysis.metrics import TOLERANCE, summary_metrics
+from labc.outcome import Status
+from labc.simulate.loop import ClosedLoop, describe
+from labc.simulate.metadata import run_metadata
+from labc.simulate.record import RunRecord
+from labc.simulate.result import Result
+
+
+def finish_result(loop: ClosedLoop, record: RunRecord, scenario: dict[str, Any], notes: Sequence[str] = (),
+                  tolerance: float = TOLERANCE) -> Result:
+    """Wrap an engine's record into a Result with its summary, crossings and metadata.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop that was simulated.
+    record : RunRecord
+        What the engine returned.
+    scenario : dict
+        The resolved scenario (plain data), or ``{}`` for a run made from dynamics alone.
+    notes : sequence of str
+        Notes about the inputs (e.g. references that are not admissible).
+    tolerance : float
+        Convergence and settling tolerance of the summary.
+    """
+    completed = record.status == Status.COMPLETED
+    rows = record.summary_signals if record.summary_signals is not None else record.signals
+    summary = summary_metrics(loop, rows, completed, tolerance)
+    summary["status"] = record.status.value
+    summary["t_end"] = float(record.signals["t"][-1])
+    summary["samples"] = int(len(record.signals["t"]))
+    zeros = record.zeros
+    summary["d_crossings"] = len(zeros)
+    for verdict in ("singular", "removable", "undetermined"):
+        summary[f"{verdict}_crossings"] = sum(1 for z in zeros if z.verdict == verdict)
+    controller = loop.controller
+    metadata = run_metadata(record.simulator, **describe(loop), controller_parameters=controller.describe())
+    return Result(signals=record.signals, scenario=scenario, metadata=metadata, status=record.status,
+                  stop=record.stop, crossings=[z.to_dict() for z in zeros], summary=summary,
+                  notes=[*notes, *record.notes], columns=loop.columns)

@@ -1,0 +1,175 @@
+"""The closed loop of any :class:`~labc.plants.Plant` and any :class:`~labc.controllers.Controller`.
+
+:class:`ClosedLoop` is the only place that connects the two: it evaluates the references
+the controller asks for, maps the plant state to chained coordinates (for a controller
+that works in them) and the controller's inputs back to the plant's, and names every
+signal of a result. All engines (continuous, sampled, batch) go through it, so the
+columns, errors and metrics of a run do not depend on the engine.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from labc.controllers.base import Controller, Evaluation
+from labc.errors import ScenarioError
+from labc.plants.base import CHAINED_INPUT_NAMES, CHAINED_STATE_NAMES, Plant
+from labc.references import REFERENCE_NAMES, References
+
+#: Tasks: follow the references, or bring the chained state to the origin.
+TASKS: tuple[str, ...] = ("tracking", "positioning")
+
+
+@dataclass(frozen=True)
+class LoopStep:
+    """One evaluation of the closed loop: the plant input and what the controller said."""
+
+    u: np.ndarray
+    evaluation: Evaluation
+
+
+class ClosedLoop:
+    """A plant driven by a controller along references.
+
+    Parameters
+    ----------
+    plant : Plant
+        The plant (its state is what the engines integrate).
+    controller : Controller
+        The controller.
+    references : References
+        References of the chained outputs (zero for positioning).
+    task : str
+        ``"tracking"`` (the target is the references) or ``"positioning"`` (the target is
+        the origin; references, if any, are a plan towards it).
+    """
+
+    def __init__(self, plant: Plant, controller: Controller, references: References, task: str = "tracking") -> None:
+        if not isinstance(plant, Plant):
+            raise TypeError(f"plant: expected a labc.plants.Plant, got {type(plant).__name__}")
+        if not isinstance(controller, Controller):
+            raise TypeError(f"controller: expected a labc.controllers.Controller, got {type(controller).__name__}")
+        if not isinstance(references, References):
+            raise TypeError(f"references: expected labc.references.References, got {type(references).__name__}")
+        if task not in TASKS:
+            raise ValueError(f"task: {task!r}; use 'tracking' or 'positioning'")
+        unknown = [k for k in controller.reference_orders if k not in REFERENCE_NAMES]
+        if unknown:
+            raise ValueError(f"controller {controller.name!r} asks for references {unknown}; "
+                             f"there are {', '.join(REFERENCE_NAMES)}")
+        self.plant = plant
+        self.controller = controller
+        self.references = references
+        self.task = task
+        self.has_chained = plant.is_chained or type(plant).to_chained is not Plant.to_chained
+        if controller.coordinates == "chained" and not self.has_chained:
+            raise ScenarioError(f"plant {plant.kind or type(plant).__name__!r} has no map to chained coordinates, "
+                                f"which controller {controller.name!r} works in; implement Plant.to_chained")
+        if controller.coordinates not in ("chained", "plant"):
+            raise ValueError(f"controller.coordinates: {controller.coordinates!r}; use 'chained' or 'plant'")
+        expected = CHAINED_INPUT_NAMES if controller.coordinates == "chained" else plant.input_names
+        if tuple(controller.input_names) != tuple(expected):
+            raise ValueError(f"controller {controller.name!r} computes inputs {tuple(controller.input_names)}; "
+                             f"the loop needs {tuple(expected)}")
+        self._orders = dict(controller.reference_orders)
+        self.columns = self._columns()
+
+    # -- names ---------------------------------------------------------------------------
+    def _columns(self) -> tuple[str, ...]:
+        plant_states = tuple(self.plant.state_names)
+        chained = tuple(n for n in CHAINED_STATE_NAMES if n not in plant_states) if self.has_chained else ()
+        refs = tuple(f"{n}_ref" for n in REFERENCE_NAMES) if self.has_chained else ()
+        inputs = tuple(self.plant.input_names)
+        chained_inputs = tuple(n for n in CHAINED_INPUT_NAMES if n not in inputs) if self.has_chained else ()
+        errors = self.error_names
+        return ("t", *plant_states, *chained, *refs, *self.controller.signal_names, *inputs, *chained_inputs,
+                *errors)
+
+    @property
+    def error_names(self) -> tuple[str, ...]:
+        """Tracking errors e_i = xi_i,ref - xi_i (eq. (4)) of the chained outputs."""
+        return ("e1", "e2", "e3") if self.has_chained else ()
+
+    @property
+    def target_names(self) -> tuple[str, ...]:
+        """Signals that measure the distance to the task's target: the errors, or (positioning) xi1..xi3."""
+        if not self.has_chained:
+            return ()
+        return ("xi1", "xi2", "xi3") if self.task == "positioning" else self.error_names
+
+    # -- evaluation ----------------------------------------------------------------------
+    def reference_derivatives(self, t: float | np.ndarray) -> dict[str, np.ndarray | None]:
+        """The references and derivatives the controller asks for, at ``t``."""
+        return self.references.evaluate(t, self._orders)
+
+    def controller_state(self, x: np.ndarray) -> np.ndarray:
+        """The state in the controller's coordinates."""
+        return self.plant.to_chained(x) if self.controller.coordinates == "chained" else np.asarray(x, dtype=float)
+
+    def evaluate(self, t: float | np.ndarray, x: np.ndarray, memory: Any = None) -> LoopStep:
+        """The controller at ``(t, x)`` and the plant input it produces."""
+        xc = self.controller_state(x)
+        ev = self.controller.evaluate(t, xc, self.reference_derivatives(t), memory)
+        u = self.plant.inputs_from_chained(x, ev.u) if self.controller.coordinates == "chained" else ev.u
+        return LoopStep(u=np.asarray(u, dtype=float), evaluation=ev)
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The closed-loop state derivative (continuous controllers only)."""
+        return self.plant.rhs(t, x, self.evaluate(t, x).u)
+
+    # -- signals -------------------------------------------------------------------------
+    def signals(self, t: np.ndarray | float, x: np.ndarray, step: LoopStep) -> dict[str, np.ndarray]:
+        """Every column of a result at times ``t`` (shape (n,)) or for a batch at one time.
+
+        Parameters
+        ----------
+        t : float or ndarray
+            Times (one per row of ``x``), or one time for a batch of states.
+        x : ndarray, shape (..., n_states)
+            Plant states.
+        step : LoopStep
+            The loop evaluated at ``(t, x)``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            One array of the batch shape of ``x`` per name in :attr:`columns`.
+        """
+        x = np.asarray(x, dtype=float)
+        shape = x.shape[:-1]
+        out: dict[str, np.ndarray] = {"t": np.broadcast_to(np.asarray(t, dtype=float), shape)}
+        for i, name in enumerate(self.plant.state_names):
+            out[name] = x[..., i]
+        u = np.broadcast_to(step.u, shape + (self.plant.n_inputs,)) if step.u.ndim else step.u
+        if self.has_chained:
+            xi = self.plant.to_chained(x)
+            for i, name in enumerate(CHAINED_STATE_NAMES):
+                out.setdefault(name, xi[..., i])
+            refs = self.references.values(t)
+            for name in REFERENCE_NAMES:
+                out[f"{name}_ref"] = np.broadcast_to(refs[name], shape)
+            for i, name in enumerate(("e1", "e2", "e3")):
+                out[name] = out[f"xi{i + 1}_ref"] - xi[..., i]
+        for name in self.controller.signal_names:
+            out[name] = np.broadcast_to(np.asarray(step.evaluation.signals[name], dtype=float), shape)
+        for i, name in enumerate(self.plant.input_names):
+            out[name] = u[..., i]
+        if self.has_chained and any(n not in out for n in CHAINED_INPUT_NAMES):
+            v = self.plant.inputs_to_chained(x, u)
+            for i, name in enumerate(CHAINED_INPUT_NAMES):
+                out.setdefault(name, v[..., i])
+        return {name: np.asarray(out[name]) for name in self.columns}
+
+    def __repr__(self) -> str:
+        return f"ClosedLoop({self.plant!r}, {self.controller!r}, task={self.task!r})"
+
+
+def describe(loop: ClosedLoop) -> Mapping[str, Any]:
+    """Plain-data description of a loop for result metadata."""
+    c = loop.controller
+    return {"plant": loop.plant.kind or type(loop.plant).__name__, "controller": c.name or type(c).__name__,
+            "task": loop.task, "columns": list(loop.columns)}
