@@ -216,16 +216,18 @@ def find_zeros(
 
     if idx[0] > 0:
         quiet_run(0, int(idx[0]) - 1)
-    for a, b in zip(idx[:-1], idx[1:]):
+    a_all, b_all = idx[:-1], idx[1:]
+    interesting = (b_all > a_all + 1) | (sign[a_all] != sign[b_all])  # a quiet run, or a sign change
+    for a, b in zip(a_all[interesting], b_all[interesting]):
         a, b = int(a), int(b)
         if b > a + 1:
             quiet_run(a + 1, b - 1)
-        elif sign[a] != sign[b]:
+        else:
             zeros.append(_crossing(t, v, nz, a, b, func, noise_func))
     if idx[-1] < n - 1:
         quiet_run(int(idx[-1]) + 1, n - 1)
     if func is not None:
-        zeros += _hidden_zeros(t, v, sign, func, noise_func)
+        zeros += _hidden_zeros(t, v, nz, sign, func, noise_func)
     zeros.sort(key=lambda z: z.time)
     return _merged(zeros, t)
 
@@ -245,7 +247,7 @@ def _crossing(t: np.ndarray, v: np.ndarray, nz: np.ndarray, a: int, b: int,
     return Zero("crossing", time, time, slope=slope, noise=float(noise_func(time)))
 
 
-def _hidden_zeros(t: np.ndarray, v: np.ndarray, sign: np.ndarray, func: Callable[[float], float],
+def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray, func: Callable[[float], float],
                   noise_func: Callable[[float], float]) -> list[Zero]:
     """Zeros between samples of equal sign: a touch, or two crossings closer than the grid."""
     out: list[Zero] = []
@@ -264,7 +266,7 @@ def _hidden_zeros(t: np.ndarray, v: np.ndarray, sign: np.ndarray, func: Callable
         B = (t2 * t2 * (y0 - y1) + t1 * t1 * (y2 - y0) + t0 * t0 * (y1 - y2)) / denom
         vertex = -B / (2 * A)
         low = y1 - A * (t1 - vertex) ** 2 if t0 < vertex < t2 else y1
-        if low > 4 * noise_func(float(t1)):
+        if low > 4 * max(nz[i - 1], nz[i], nz[i + 1]):
             continue
         sgn = float(sign[i])
         res = minimize_scalar(lambda q: sgn * func(q), bounds=(float(t0), float(t2)), method="bounded",

@@ -48,6 +48,16 @@ class _Settling:
     def update(self, t: np.ndarray, mag: np.ndarray, active: np.ndarray) -> None:
         # mag: (k,) + shape; non-finite magnitudes count as above every band.
         k = mag.shape[0]
+        if k == 1:  # one row (a batch step): the same rule without the chunk bookkeeping
+            m = mag[0]
+            finite = np.isfinite(m)
+            peak = np.maximum(self.peak, np.where(finite, m, 0.0))
+            above = ~finite | (m >= np.maximum(self.fraction * peak, self.floor))
+            t0 = float(t[0])
+            self.time = np.where(active & ~above & self.pending, t0, self.time)
+            self.pending = np.where(active, above, self.pending)
+            self.peak = np.where(active, peak, self.peak)
+            return
         finite = np.isfinite(mag)
         peaks = np.maximum.accumulate(np.concatenate([self.peak[None], np.where(finite, mag, 0.0)]), axis=0)[1:]
         band = np.maximum(self.fraction * peaks, self.floor)

@@ -17,7 +17,7 @@ from labc.analysis.closed_form import pole_ordering_holds
 from labc.analysis.metrics import settling_time
 from labc.controllers import Gains
 from labc.report.figures import BLUE, GREEN, MAGENTA, ORANGE, RED, Curve, line_figure
-from labc.scenario import load_scenario
+from labc.scenario import load_scenario, scenario_from_dict
 from labc.simulate import Result, simulate
 
 #: Sample times of the spike-height study (seconds).
@@ -110,7 +110,8 @@ def _spike_sweep(scenario, sample_times: Sequence[float], first_crossing: float)
     """Spike height of u2 at the first D crossing, and convergence, for each T0 and derivative method."""
     sweep: dict[str, list] = {"sample_time": [float(v) for v in sample_times]}
     for mode in ("backward", "exact"):
-        sweep[mode], sweep[f"{mode}_peak"], sweep[f"{mode}_converged"] = [], [], []
+        for key in ("", "_peak", "_converged", "_status", "_stop"):
+            sweep[f"{mode}{key}"] = []
         for T0 in sample_times:
             run = simulate(scenario, sample_time=T0, derivatives=mode)
             near = np.abs(run.t - first_crossing) <= SPIKE_WINDOW
@@ -118,7 +119,9 @@ def _spike_sweep(scenario, sample_times: Sequence[float], first_crossing: float)
             final = max(abs(run[name][-1]) for name in ("xi1", "xi2", "xi3"))
             sweep[mode].append(float(np.nanmax(u2[near])))
             sweep[f"{mode}_peak"].append(float(np.nanmax(u2)))
-            sweep[f"{mode}_converged"].append(bool(np.isfinite(final) and final < CONVERGED))
+            sweep[f"{mode}_converged"].append(bool(run.completed and np.isfinite(final) and final < CONVERGED))
+            sweep[f"{mode}_status"].append(run.status.value)
+            sweep[f"{mode}_stop"].append(None if run.stop is None else float(run.stop.time))
     return sweep
 
 
@@ -230,77 +233,179 @@ def _relative_settling(t: np.ndarray, x: np.ndarray, fraction: float = 0.01) -> 
     return settling_time(t, x, fraction * abs(x[0]))
 
 
+# -- verdicts: each one a rule on measured numbers (tests/test_reproduce.py flips each) ----------
+
+def verdict_xi1_transient(max_e1: float, stop_with_error: float | None) -> str:
+    """Fig. 1: does xi1 fluctuate and reach its reference after about 40 s?"""
+    if max_e1 < 1e-9:
+        text = "differs: xi1 is on its reference from t = 0 (the chosen xi1_ref starts at xi1(0))"
+        if stop_with_error is not None:
+            text += (f"; with an initial xi1 error (xi1(0) = 39) the continuous loop is singular at "
+                     f"t = {stop_with_error:.4f} s (labc analyze): D = xi1'' oscillates through zero with these "
+                     "complex e1 poles")
+        return text
+    return "agrees in kind: xi1 starts off its reference and converges"
+
+
+def verdict_xi2_follows(settle_ez: float | None, settle_ref: float | None, paper_time: float = 60.0) -> str:
+    """Fig. 2: xi2 follows xi2_ez, and after about 60 s both follow xi2_ref."""
+    if settle_ez is None or settle_ref is None:
+        return "differs: xi2 does not settle on xi2_ez and xi2_ref within the horizon"
+    if abs(settle_ref - paper_time) <= 0.25 * paper_time:
+        return "agrees"
+    return (f"agrees in kind: both settle, at {settle_ref:.3g} s instead of about {paper_time:g} s (the time depends "
+            "on the chosen xi3_ref offset)")
+
+
+def verdict_no_oscillation(sign_changes: int) -> str:
+    """Fig. 3: xi3 follows xi3_ref without undesirable oscillations."""
+    return "agrees" if sign_changes <= 2 else f"partly: e3 changes sign {sign_changes} times while it decays"
+
+
+def verdict_initial_inputs(u1_0: float, u2_0: float) -> str:
+    """Figs. 4, 5: u1(0) = u2(0) = 0."""
+    wrong = [f"u{i}(0) = {v:.3g}" for i, v in ((1, u1_0), (2, u2_0)) if abs(v) > 1e-9]
+    if not wrong:
+        return "agrees"
+    return ("differs: " + ", ".join(wrong) + " (u1 = D = xi1_ref'' + k11 e1' + k10 e1 and u2 from the initial errors "
+            "by eqs (14)-(16); neither vanishes at t = 0 here)")
+
+
+def verdict_u1_level(u1: np.ndarray, level: float = 1e-4) -> str:
+    """Fig. 4: u1 goes from 0 to 1e-4 and stays constant."""
+    final_ok = abs(u1[-1] - level) <= 1e-3 * level
+    constant = float(np.max(u1) - np.min(u1)) <= 1e-3 * level
+    if final_ok and constant:
+        return "agrees on the level, constant from t = 0 (it does not start at 0)"
+    if final_ok:
+        return "agrees: u1 settles on 1e-4"
+    return f"differs: u1 ends at {u1[-1]:.3g}"
+
+
+def verdict_u2_sine(amplitude: float, frequency: float) -> str:
+    """Fig. 5: u2 a sine of amplitude 0.8, frequency 1/(8 pi) Hz."""
+    ok = abs(amplitude - 0.8) < 0.01 and abs(frequency - 1 / (8 * np.pi)) < 1e-3
+    return "agrees" if ok else "differs"
+
+
+def verdict_remark3(ordering: bool, zeros_of_D: int, peak_ez: float | None) -> str:
+    """Remark 3: with the pole ordering, xi2_ez stays bounded."""
+    if zeros_of_D == 0 and peak_ez is not None and np.isfinite(peak_ez):
+        return ("agrees for this scenario (D never crosses zero)" if ordering else
+                "agrees, although the ordering does not hold (D never crosses zero)")
+    return f"differs: D has {zeros_of_D} zero(s) on the horizon"
+
+
+def verdict_theorem2(status: str, ordering: bool) -> str:
+    """Remark 6 / Theorem 2: xi2_ez bounded and xi -> 0 for the positioning gains."""
+    if status == "singular":
+        return (f"contradicted in continuous time, although the pole ordering {'holds' if ordering else 'fails'}: "
+                "positioning from rest needs xi1'' to change sign")
+    return "agrees" if status == "completed" else f"differs: the continuous run ended {status}"
+
+
+def verdict_positioning_converges(sampled_final: float, sampled_completed: bool, continuous_status: str) -> str:
+    """Figs. 6, 7, 9: xi -> 0 and xi2_ez -> 0."""
+    sampled_ok = sampled_completed and sampled_final < CONVERGED
+    if sampled_ok and continuous_status != "completed":
+        return "agrees for the sampled controller only"
+    if sampled_ok:
+        return "agrees"
+    return "differs: the sampled run does not reach the origin"
+
+
+def verdict_xi3_faster(settle_xi1: float | None, settle_xi3: float | None) -> str:
+    """Conclusion: xi3 goes to zero more quickly than xi1."""
+    if settle_xi1 is not None and settle_xi3 is not None and settle_xi3 < settle_xi1:
+        return "agrees"
+    return "differs"
+
+
+def verdict_spike(sample_times: Sequence[float], spikes: Sequence[float]) -> str:
+    """Fig. 10: how large is u2? The measured spike height against T0 says what sets it."""
+    T0 = np.asarray(sample_times, dtype=float)
+    h = np.asarray(spikes, dtype=float)
+    ok = np.isfinite(h) & (h > 0)
+    if ok.sum() < 3:
+        return "no sweep to judge"
+    slope = float(np.polyfit(np.log(T0[ok]), np.log(h[ok]), 1)[0])
+    ratio = float(h[ok][np.argmin(T0[ok])] / h[ok][np.argmax(T0[ok])])
+    if slope < -1.0 and ratio > 100:
+        return (f"the spike height is set by the sample time, not by the controller design: it grows like "
+                f"T0^{slope:.2g} (x{ratio:.3g} from the largest to the smallest T0, Figure 11)")
+    return f"the spike height depends little on T0 (slope {slope:.2g} in log-log)"
+
+
 def _claims(trk: Result, cont: Result, samp: Result, sweep: dict[str, list[float]]) -> list[Claim]:
+    from labc.analysis.prediction import predict
+
     s, t = trk.signals, trk.t
     claims: list[Claim] = []
     g_trk = Gains(**trk.scenario["gains"])
     g_pos = Gains(**cont.scenario["gains"])
     e1_max = float(np.max(np.abs(s["e1"])))
+    shifted = load_scenario("paper-tracking").to_dict()
+    shifted["initial"]["xi"][0] = 39.0
+    stop = predict(scenario_from_dict(shifted)).stop
     claims.append(Claim(
         "3.1", "xi1 initially fluctuates around its reference and reaches it after 40 s (Fig. 1)",
-        f"max |e1| = {_fmt(e1_max)}; xi1 is on its reference from t = 0",
-        "differs: the chosen xi1_ref starts at xi1(0) = 40; an initial xi1 error makes D = xi1'' oscillate "
-        "through zero with these complex e1 poles, a singularity (see below)"))
-    e2ez = s["xi2_ez"] - s["xi2"]
-    ts_ez = settling_time(t, e2ez)
+        f"max |e1| = {_fmt(e1_max)}", verdict_xi1_transient(e1_max, None if stop is None else stop.time)))
+    ts_ez = settling_time(t, s["xi2_ez"] - s["xi2"])
     ts_ref = settling_time(t, s["e2"])
     claims.append(Claim(
         "3.1", "xi2 follows xi2_ez, and after 60 s both follow xi2_ref (Fig. 2)",
         f"|xi2_ez - xi2| < 1e-3 from t = {_fmt(ts_ez, 4)} s; |xi2_ref - xi2| < 1e-3 from t = {_fmt(ts_ref, 4)} s",
-        "agrees in kind (the time depends on the chosen xi3_ref offset)"))
+        verdict_xi2_follows(ts_ez, ts_ref)))
     e3 = s["e3"]
     big = np.abs(e3) > 0.01 * np.max(np.abs(e3))
     sign_changes = int(np.sum(np.diff(np.sign(e3[big])) != 0))
     claims.append(Claim(
         "3.1", "xi3 follows xi3_ref perfectly without undesirable oscillations (Fig. 3)",
         f"max |e3| = {_fmt(float(np.max(np.abs(e3))))}, |e3| < 1e-3 from t = {_fmt(settling_time(t, e3), 4)} s, "
-        f"{sign_changes} sign change(s) of e3 above 1 % of its peak",
-        "agrees" if sign_changes <= 2 else "partly: e3 oscillates while it decays"))
+        f"{sign_changes} sign change(s) of e3 above 1 % of its peak", verdict_no_oscillation(sign_changes)))
     claims.append(Claim(
         "3.1", "u1(0) = u2(0) = 0 (Figs. 4, 5)", f"u1(0) = {_fmt(s['u1'][0])}, u2(0) = {_fmt(s['u2'][0])}",
-        "u1(0) = 1e-4, not 0 (u1 = D = xi1_ref'' throughout); u2(0) differs: it is set by the initial xi3 "
-        "velocity error"))
+        verdict_initial_inputs(float(s["u1"][0]), float(s["u2"][0]))))
     u1 = s["u1"]
     claims.append(Claim(
         "3.1", "u1 evolves quickly from 0 to 1e-4 and remains constant (Fig. 4)",
-        f"u1 in [{u1.min():.6g}, {u1.max():.6g}]", "agrees on the level (constant 1e-4 from t = 0)"))
+        f"u1 in [{u1.min():.6g}, {u1.max():.6g}]", verdict_u1_level(u1)))
     mean, amp, freq = _u2_sine(t, s["u2"], t_from=t[-1] / 2)
     claims.append(Claim(
         "3.1", "u2 is a sine of mean 0, amplitude 0.8, frequency 1/(8 pi) = 0.0398 Hz (Fig. 5)",
         f"over t >= {t[-1] / 2:g} s: mean {_fmt(mean)}, amplitude {_fmt(amp, 4)}, frequency {_fmt(freq, 4)} Hz",
-        "agrees" if abs(amp - 0.8) < 0.01 and abs(freq - 1 / (8 * np.pi)) < 1e-3 else "differs"))
+        verdict_u2_sine(amp, freq)))
     claims.append(Claim(
         "3.1", "Remark 3: with e1 poles closer to the imaginary axis than e3 poles, xi2_ez stays bounded",
         f"e1 poles {_poles(g_trk, 1)}, e3 poles {_poles(g_trk, 3)}; ordering holds: {pole_ordering_holds(g_trk)}; "
-        f"peak |xi2_ez| = {_fmt(trk.summary['peak_abs_xi2_ez'])}",
-        "agrees for this scenario (D = 1e-4 never crosses zero)"))
+        f"peak |xi2_ez| = {_fmt(trk.summary['peak_abs_xi2_ez'])}; zeros of D: {trk.summary['d_crossings']}",
+        verdict_remark3(pole_ordering_holds(g_trk), trk.summary["d_crossings"], trk.summary["peak_abs_xi2_ez"])))
     sing = cont.singularity
     claims.append(Claim(
         "3.2", "Remark 6 / Theorem 2: with these gains xi2_ez does not tend to infinity and xi -> 0",
         (f"continuous controller: D = xi1'' crosses zero at t = {sing.time:.4f} s with N = {sing.N:.3e}; "
-         "xi2_ez = N/D is unbounded there and the run stops") if sing else "no singularity found",
-        (f"contradicted in continuous time, although the pole ordering holds ({pole_ordering_holds(g_pos)}): "
-         "positioning from rest needs xi1'' to change sign") if sing else "agrees"))
+         "xi2_ez = N/D is unbounded there and the run stops") if sing else f"continuous run {cont.status.value}",
+        verdict_theorem2(cont.status.value, pole_ordering_holds(g_pos))))
     p = samp.signals
+    final = max(abs(p[k][-1]) for k in ("xi1", "xi2", "xi3"))
     claims.append(Claim(
         "3.2", "xi1, xi2, xi3 -> 0 and xi2_ez -> 0 (Figs. 6, 7, 9)",
         f"sampled controller at t = {samp.t[-1]:g} s: |xi1| = {_fmt(abs(p['xi1'][-1]))}, "
         f"|xi2| = {_fmt(abs(p['xi2'][-1]))}, |xi3| = {_fmt(abs(p['xi3'][-1]))}, "
         f"|xi2_ez| = {_fmt(abs(p['xi2_ez'][-1]))}; {samp.summary['singular_crossings']} singular D crossings "
-        "run through",
-        "agrees for the sampled controller only"))
+        "run through", verdict_positioning_converges(final, samp.completed, cont.status.value)))
     ts1 = _relative_settling(samp.t, p["xi1"])
     ts3 = _relative_settling(samp.t, p["xi3"])
     claims.append(Claim(
         "3.2", "xi3 goes to zero more quickly than xi1 (Figs. 6, 7; Conclusion)",
         f"within 1 % of the initial value for good: xi1 from t = {_fmt(ts1, 4)} s, xi3 from t = {_fmt(ts3, 4)} s",
-        "agrees" if ts1 is not None and ts3 is not None and ts3 < ts1 else "differs"))
+        verdict_xi3_faster(ts1, ts3)))
     i = sweep["sample_time"].index(0.1) if 0.1 in sweep["sample_time"] else 0
     claims.append(Claim(
         "3.2", "u2 (Fig. 10): no magnitude is given",
         f"peak |u2| = {_fmt(sweep['backward'][i], 4)} at T0 = {sweep['sample_time'][i]:g} s (backward differences); "
         f"{_fmt(sweep['backward'][-1], 4)} at T0 = {sweep['sample_time'][-1]:g} s",
-        "the spike height is set by the sample time, not by the controller design (Figure 11)"))
+        verdict_spike(sweep["sample_time"], sweep["backward"])))
     return claims
 
 
@@ -368,20 +473,34 @@ def _write_report(out: Path, rep: Reproduction) -> Path:
     sw = rep.sweep
     lines += [
         f"Spike height: the largest |u2| within {SPIKE_WINDOW:g} s of the first zero crossing of D. Peak: the "
-        f"largest |u2| over the whole run. Converged: max |xi_i| < {CONVERGED:g} at the end of the run.",
+        "largest |u2| over the run (up to its end, or to where it stopped). Outcome: converged (completed with "
+        f"max |xi_i| < {CONVERGED:g} at the end), or the status and time at which the run stopped (diverged: a "
+        "state or input passed the divergence bound).",
         "",
-        "| T0 (s) | backward: spike | backward: peak | backward: converged | exact: spike | exact: peak "
-        "| exact: converged |",
+        "| T0 (s) | backward: spike | backward: peak | backward: outcome | exact: spike | exact: peak "
+        "| exact: outcome |",
         "|---|---|---|---|---|---|---|",
     ]
+
+    def outcome(mode: str, i: int) -> str:
+        if sw[f"{mode}_converged"][i]:
+            return "converged"
+        stop = sw[f"{mode}_stop"][i]
+        return sw[f"{mode}_status"][i] + ("" if stop is None else f" at {stop:.4g} s")
+
     for i, T0 in enumerate(sw["sample_time"]):
-        lines.append(f"| {T0:g} | {sw['backward'][i]:.4g} | {sw['backward_peak'][i]:.4g} | "
-                     f"{'yes' if sw['backward_converged'][i] else 'no'} | {sw['exact'][i]:.4g} | "
-                     f"{sw['exact_peak'][i]:.4g} | {'yes' if sw['exact_converged'][i] else 'no'} |")
+        lines.append(f"| {T0:g} | {sw['backward'][i]:.4g} | {sw['backward_peak'][i]:.4g} | {outcome('backward', i)} "
+                     f"| {sw['exact'][i]:.4g} | {sw['exact_peak'][i]:.4g} | {outcome('exact', i)} |")
     lines += ["", "## Figures", ""]
+    # One picture per figure: PNG if written, else SVG (PDF cannot be embedded in Markdown).
+    shown = {}
     for f in rep.figures:
-        if f.suffix == ".png":
-            lines += [f"![{f.stem}](figures/{f.name})", ""]
+        if f.suffix in (".png", ".svg") and (f.stem not in shown or f.suffix == ".png"):
+            shown[f.stem] = f
+    for stem, f in shown.items():
+        lines += [f"![{stem}](figures/{f.name})", ""]
+    if not shown:
+        lines += ["(Figures were written as PDF only, which Markdown cannot show: see `figures/`.)", ""]
     lines += [
         "The data behind each figure are in `data/<figure>.csv`; the full time series and metadata of each "
         "run are in `data/<run>-timeseries.csv` and `data/<run>-result.json`.",

@@ -48,8 +48,8 @@ class SampledOptions:
     on_singularity : str
         ``"stop"`` at the first zero of the denominator the law cannot pass, or ``"continue"``.
     output_step : float or None
-        Spacing of the output rows: a multiple of ``sample_time`` (default: every sample).
-        The summary is computed on every sample either way.
+        Spacing of the output rows: a multiple of ``sample_time`` (default, or anything
+        finer than a sample: every sample). The summary is computed on every sample.
     divergence_bound : float
         States and inputs past this magnitude end the run as ``diverged``.
     """
@@ -67,8 +67,9 @@ def sample_times(t0: float, t1: float, sample_time: float) -> np.ndarray:
 
 
 def output_stride(sample_time: float, output_step: float | None) -> int:
-    """Samples per output row; ``output_step`` must be a whole multiple of ``sample_time``."""
-    if output_step is None:
+    """Samples per output row: one per sample when ``output_step`` is at most ``sample_time``, else
+    ``output_step`` must be a whole multiple of it."""
+    if output_step is None or output_step <= sample_time * (1 + 1e-9):
         return 1
     m = int(round(output_step / sample_time))
     if m < 1 or abs(m * sample_time - output_step) > 1e-9 * output_step:
