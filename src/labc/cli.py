@@ -255,7 +255,7 @@ def _print_prediction(sc, pred) -> None:
     if n > 12:
         click.echo(f"  ... {n - 12} more (labc analyze --json lists all)")
     stop = pred.stop
-    doubtful = next((z for z in zeros if z.verdict == "undetermined" and (stop is None or z.time < stop.time)), None)
+    doubtful = pred.doubtful
     sampled = sc.simulation.sampled
     if pred.bounded and zeros:
         verdict = f"D has zeros, but the {sc.law.sacrificed} rule keeps xi2_ez bounded through them: no stop"

@@ -188,9 +188,10 @@ class Scenario:
             "plant": dict(self.plant),
             "duration": self.duration,
             "initial": {"xi": list(self.xi0), "xi_dot": list(self.xi_dot0)},
-            "gains": self.gains.as_dict(),
             "simulation": sim,
         }
+        if self.gains is not None:
+            data["gains"] = self.gains.as_dict()
         if self.task == "tracking":
             data["reference"] = dict(self.reference)
         if self.plan is not None:

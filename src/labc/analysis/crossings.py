@@ -149,6 +149,16 @@ def may_stop_run(zero: Zero, bounded: bool) -> bool:
     return not bounded and zero.verdict in ("singular", "undetermined")
 
 
+def approach_window(value: float, slope: float, margin: float) -> float:
+    """How far a zero may lie from a point where the denominator is ``value`` and changes at ``slope``.
+
+    Four times the linear estimate of the distance to the zero (a tangency halves the
+    slope's reach), plus ``margin``: used by every engine to decide whether something that
+    ran away did so because it is approaching a zero of the denominator.
+    """
+    return 4.0 * abs(value) / max(abs(slope), 1e-300) + margin
+
+
 def first_stop(zeros: list[Zero], bounded: bool) -> Zero | None:
     """The first zero that stops a run (None when the run passes all of them)."""
     return next((z for z in zeros if stops_run(z, bounded)), None)

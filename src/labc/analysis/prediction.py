@@ -73,6 +73,15 @@ class Prediction:
         return first_stop(self.zeros, self.bounded)
 
     @property
+    def doubtful(self) -> Zero | None:
+        """The first undetermined zero before :attr:`stop` (a run may stop there), if any."""
+        stop = self.stop
+        if self.bounded:
+            return None
+        return next((z for z in self.zeros if z.verdict == "undetermined" and (stop is None or z.time < stop.time)),
+                    None)
+
+    @property
     def first_singular(self) -> Zero | None:
         """The first zero judged singular (N bounded away from zero there)."""
         return next((z for z in self.zeros if z.verdict == "singular"), None)
@@ -91,7 +100,7 @@ class Prediction:
             "crossings": [z.to_dict() for z in self.zeros],
             "first_singular_crossing": None if first is None else first.time,
             "run_stops_at": None if stop is None else stop.time,
-            "run_stop_verdict": None if stop is None else stop.verdict,
+            "run_may_stop_at": None if self.doubtful is None else self.doubtful.time,
             "singular": stop is not None,
             "bounded_law": self.bounded,
             "verdict_tolerances": {"rtol": self.rtol, "atol": self.atol},

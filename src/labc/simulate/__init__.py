@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from labc.controllers.base import Controller
-from labc.errors import ScenarioError
+from labc.errors import LabcTypeError, ScenarioError
 from labc.outcome import EXIT_CODES, Status, Stop
 from labc.plants.base import Plant
 from labc.scenario import Scenario
@@ -46,14 +46,15 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
     if controller is None:
         controller = scenario.build_controller()
     elif not isinstance(controller, Controller):
-        raise TypeError(f"controller: expected a labc.controllers.Controller instance, got {type(controller).__name__}")
-    elif scenario.law.u1_max is not None or scenario.law.u2_max is not None:
-        limits = {k: v for k, v in (("u1", scenario.law.u1_max), ("u2", scenario.law.u2_max)) if v is not None}
+        raise LabcTypeError(f"controller: expected a labc.controllers.Controller instance, got "
+                            f"{type(controller).__name__}")
+    limits = {k: v for k, v in (("u1", scenario.law.u1_max), ("u2", scenario.law.u2_max)) if v is not None}
+    if limits:  # [limits] apply to any controller (LABC already has them inside its law: this is a no-op)
         controller = controller.with_input_limits(limits)
     if plant is None:
         plant = scenario.build_plant()
     elif not isinstance(plant, Plant):
-        raise TypeError(f"plant: expected a labc.plants.Plant instance, got {type(plant).__name__}")
+        raise LabcTypeError(f"plant: expected a labc.plants.Plant instance, got {type(plant).__name__}")
     return ClosedLoop(plant, controller, scenario.references(), scenario.task)
 
 

@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from labc.analysis.crossings import Zero, may_stop_run, stops_run
+from labc.analysis.crossings import Zero, approach_window, may_stop_run, stops_run
 from labc.analysis.metrics import TOLERANCE, RunSummary
 from labc.outcome import Status
 from labc.simulate.loop import ClosedLoop
@@ -194,14 +194,14 @@ def run_batch(
             if info is not None:
                 if predicted is not None:
                     _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity,
-                                   (t, h, x, k1, previous), bounded, options)
+                                   (t, h, x, k1, previous, step, step_new), bounded, options)
                 else:
                     _sign_changes(loop, step, step_new, seen, alive, status, stop_time, quantity, t, h, x, x_new,
                                   bounded, options)
                 # A member stopped at a zero in this step keeps its state from before the zero.
                 newly = (status == Status.SINGULAR.value) & (stop_time >= t)
                 x_new[newly] = x[newly]
-            diverged(t + h, x_new, step_new.u, (t, h, x, k1, previous))
+            diverged(t + h, x_new, step_new.u, (t, h, x, k1, previous, step, step_new))
             with np.errstate(all="ignore"):
                 summary.update({key: v[None] for key, v in loop.signals(t + h, x_new, step_new).items()}, alive)
             previous = (x, k1)
@@ -238,7 +238,7 @@ def _state_at(i: int, tc: float, history: tuple) -> np.ndarray:
     step ends (values and derivatives) is extended to ``tc`` instead (a first-order Taylor
     step on the very first step).
     """
-    t, h, x, k1, previous = history
+    t, h, x, k1, previous = history[:5]
     if previous is None:
         return x[i] + (tc - t) * k1[i]
     x_prev, f_prev = previous
@@ -271,9 +271,16 @@ def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, q
 def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
                            options) -> bool:
     """A member whose state ran away next to its coming zero stops there if the zero may stop a run."""
-    t, h = history[0], history[1]
+    t, h, step, step_new = history[0], history[1], history[5], history[6]
     zeros = predicted[i]
-    if next_zero[i] >= len(zeros) or zeros[next_zero[i]].time > t + 2 * h:
+    name = loop.controller.singularity.denominator
+    d0 = float(np.asarray(step.evaluation.signals[name])[i])
+    d1 = float(np.asarray(step_new.evaluation.signals[name])[i])
+    if not (np.isfinite(d0) and np.isfinite(d1)):
+        d1, slope = d0, 0.0
+    else:
+        slope = (d1 - d0) / h
+    if next_zero[i] >= len(zeros) or zeros[next_zero[i]].time > t + h + approach_window(d1, slope, 2 * h):
         return False
     z = _judge_member(loop, zeros[next_zero[i]], i, history, options)
     if not may_stop_run(z, bounded):

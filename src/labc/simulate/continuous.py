@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
-from labc.analysis.crossings import Zero, find_zeros, may_stop_run, stops_run
+from labc.analysis.crossings import Zero, approach_window, find_zeros, may_stop_run, stops_run
 from labc.outcome import Status, Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
 from labc.simulate.record import (
@@ -217,7 +217,7 @@ def run_continuous(
             rows_y.append(np.asarray(y, dtype=float)[None, :])
 
     def zero_near(t: float, D: float, slope: float) -> Zero | None:
-        window = 4.0 * abs(D) / max(abs(slope), 1e-300) + 1e-9 * (1.0 + abs(t))
+        window = approach_window(D, slope, 1e-9 * (1.0 + abs(t)))
         for z in upcoming:
             if z.end >= t - window and z.time <= t + window:
                 return z
@@ -296,11 +296,13 @@ def run_continuous(
                 return record(Status.COMPLETED, None)
             if options.wall_time is not None and _time.monotonic() - started > options.wall_time:
                 stop_row(t_new, y_new)
+                advice = ("try simulation.method = 'Radau' or 'LSODA' (stiff), looser rtol/atol, or a larger "
+                          "simulation.wall_time" if options.method in EXPLICIT else
+                          "try looser rtol/atol, smaller gains, or a larger simulation.wall_time")
                 return record(Status.FAILED, Stop(
                     Status.FAILED, t_new, f"gave up after {options.wall_time:g} s of computing at t = {t_new:.4f} s "
-                    f"({options.method}, rtol {options.rtol:g}): the closed loop is too stiff or too fast here; "
-                    "try looser rtol/atol or simulation.method = 'Radau'", detected_at=t_new,
-                    state=[float(v) for v in y_new]))
+                    f"({options.method}, rtol {options.rtol:g}, {solver.nfev} evaluations): the closed loop is too "
+                    f"stiff or too fast here; {advice}", detected_at=t_new, state=[float(v) for v in y_new]))
     except KeyboardInterrupt:
         t_i = float(rows_t[-1][-1]) if rows_t else t0
         return record(Status.INTERRUPTED, Stop(Status.INTERRUPTED, t_i, f"interrupted by the user at t = {t_i:.4f} s; "
