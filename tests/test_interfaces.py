@@ -230,3 +230,25 @@ def test_wrong_objects_are_refused_with_a_clear_message():
         labc.simulate(sc, plant="chained")
     with pytest.raises(ScenarioError, match="scenario: expected a labc.Scenario"):
         labc.simulate({"name": "x"})
+
+
+def test_the_examples_of_docs_extending_run_as_written():
+    """Every Python block of docs/extending.md, executed in order in one namespace."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "extending.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) >= 5
+    namespace: dict = {}
+    before_c, before_p = dict(labc.CONTROLLERS), dict(labc.PLANTS)
+    try:
+        for block in blocks:
+            exec(compile(block, "docs/extending.md", "exec"), namespace)  # noqa: S102 - our own documentation
+    finally:
+        labc.CONTROLLERS.clear()
+        labc.CONTROLLERS.update(before_c)
+        labc.PLANTS.clear()
+        labc.PLANTS.update(before_p)
+    assert namespace["result"].status == "completed"
+    assert namespace["record"].status == "completed"

@@ -170,6 +170,7 @@ def find_zeros(
     noise: np.ndarray,
     func: Callable[[float], float] | None = None,
     noise_func: Callable[[float], float] | None = None,
+    vector_func: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> list[Zero]:
     """Every zero of a function on the grid ``t``, each once, none dropped for being small.
 
@@ -187,6 +188,9 @@ def find_zeros(
         crossing time is linearly interpolated between the bracketing samples.
     noise_func : callable, optional
         The rounding level at any time (default: interpolated from ``noise``).
+    vector_func : callable, optional
+        The function on an array of times: then all crossings are refined together, by
+        bisection to the same precision as Brent's method (1e-14 s plus 4 eps relative).
 
     Returns
     -------
@@ -206,6 +210,8 @@ def find_zeros(
         def noise_func(s: float) -> float:
             return float(np.interp(s, t, nz))
     zeros: list[Zero] = []
+    brackets: list[tuple[int, int]] = []
+    refine = func if vector_func is None else None
     idx = np.flatnonzero(definite)
     if len(idx) == 0:
         # At rounding level (or undefined) everywhere: one interval over the whole grid.
@@ -219,7 +225,10 @@ def find_zeros(
         if length >= INTERVAL_SAMPLES:
             zeros.append(Zero("interval", float(t[a]), float(t[b]), noise=float(np.max(nz[a:b + 1]))))
         elif left != 0.0 and right != 0.0 and left != right:
-            zeros.append(_crossing(t, v, nz, a - 1, b + 1, func, noise_func))
+            if vector_func is not None:
+                brackets.append((a - 1, b + 1))
+            else:
+                zeros.append(_crossing(t, v, nz, a - 1, b + 1, refine, noise_func))
         else:
             k = a + int(np.argmin(np.abs(np.where(finite[a:b + 1], v[a:b + 1], 0.0))))
             zeros.append(Zero("tangency", float(t[k]), float(t[k]), noise=float(nz[k])))
@@ -232,10 +241,14 @@ def find_zeros(
         a, b = int(a), int(b)
         if b > a + 1:
             quiet_run(a + 1, b - 1)
+        elif vector_func is not None:
+            brackets.append((a, b))
         else:
-            zeros.append(_crossing(t, v, nz, a, b, func, noise_func))
+            zeros.append(_crossing(t, v, nz, a, b, refine, noise_func))
     if idx[-1] < n - 1:
         quiet_run(int(idx[-1]) + 1, n - 1)
+    if brackets:
+        zeros += _crossings_together(t, v, brackets, vector_func, noise_func)
     if func is not None:
         zeros += _hidden_zeros(t, v, nz, sign, func, noise_func)
     zeros.sort(key=lambda z: z.time)
@@ -255,6 +268,36 @@ def _crossing(t: np.ndarray, v: np.ndarray, nz: np.ndarray, a: int, b: int,
         except (ValueError, RuntimeError):  # the function disagrees with its samples: keep the secant root
             time = ta + va / (va - vb) * (tb - ta)
     return Zero("crossing", time, time, slope=slope, noise=float(noise_func(time)))
+
+
+def _crossings_together(t: np.ndarray, v: np.ndarray, brackets: list[tuple[int, int]],
+                        vector_func: Callable[[np.ndarray], np.ndarray],
+                        noise_func: Callable[[float], float]) -> list[Zero]:
+    """Refine every bracketing pair of samples at once, by bisection on the function."""
+    ia = np.array([a for a, _ in brackets])
+    ib = np.array([b for _, b in brackets])
+    lo, hi = t[ia].astype(float), t[ib].astype(float)
+    f_lo = v[ia].astype(float)
+    slope = (v[ib] - v[ia]) / (t[ib] - t[ia])
+    for _ in range(200):
+        width = hi - lo
+        todo = width > 2e-14 + 8 * EPS * np.maximum(np.abs(lo), np.abs(hi))
+        if not todo.any():
+            break
+        mid = 0.5 * (lo + hi)
+        with np.errstate(all="ignore"):
+            f_mid = np.asarray(vector_func(mid), dtype=float)
+        same = np.sign(f_mid) == np.sign(f_lo)
+        move_lo = todo & same & (f_mid != 0)
+        move_hi = todo & ~same
+        lo = np.where(move_lo, mid, lo)
+        f_lo = np.where(move_lo, f_mid, f_lo)
+        hi = np.where(move_hi, mid, hi)
+        exact = todo & (f_mid == 0)
+        lo, hi = np.where(exact, mid, lo), np.where(exact, mid, hi)
+    roots = 0.5 * (lo + hi)
+    return [Zero("crossing", float(r), float(r), slope=float(k), noise=float(noise_func(float(r))))
+            for r, k in zip(roots, slope)]
 
 
 def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray, func: Callable[[float], float],
@@ -341,7 +384,7 @@ class DenominatorTrajectory:
         def scalar_noise(s: float) -> float:
             return float(self.noise(np.array([s]))[0])
 
-        return find_zeros(t, values, noise, scalar, scalar_noise)
+        return find_zeros(t, values, noise, scalar, scalar_noise, vector_func=self.value)
 
 
 @dataclass
