@@ -113,9 +113,12 @@ class TruncatedPolynomial(Reference):
         tail = (1,) * t.ndim  # batch axes first, then the axes of t
         for k in range(order + 1):
             c = np.abs(self._ders[k]) if absolute else self._ders[k]
-            acc = np.zeros(c.shape[:-1] + t.shape) + c[..., -1].reshape(c.shape[:-1] + tail)
-            for j in range(c.shape[-1] - 2, -1, -1):  # Horner
-                acc = acc * s + c[..., j].reshape(c.shape[:-1] + tail)
+            batch, m = c.shape[:-1], c.shape[-1]
+            cr = c.reshape(batch + tail + (m,))  # coefficients broadcast against (batch, t)
+            acc = np.array(np.broadcast_to(cr[..., m - 1], batch + t.shape))
+            for j in range(m - 2, -1, -1):  # Horner, in place
+                acc *= s
+                acc += cr[..., j]
             out[k] = np.where(inside, acc, 0.0)
 
     def to_sympy(self) -> sympy.Expr:

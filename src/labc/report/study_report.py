@@ -10,7 +10,7 @@ import numpy as np
 
 from labc.analysis.study import StudyResult, settings_dict
 from labc.report.figures import histogram_figure
-from labc.outcome import Status
+from labc.outcome import EXIT_CODES
 from labc.simulate.metadata import run_metadata
 
 
@@ -78,14 +78,14 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
                                   formats=formats)
     header = ["xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot"]
     columns = [result.states[:, i] for i in range(6)]
-    codes = {status.value: i for i, status in enumerate(Status)}
+    codes = {status.value: code for status, code in EXIT_CODES.items()}  # the status as its exit code
     for name, r in result.records.items():
         header += [f"{name}_status", f"{name}_converged", f"{name}_stop_time", f"{name}_settling_time",
                    f"{name}_peak_u1", f"{name}_peak_u2"]
         columns += [np.array([codes[v] for v in r.status], dtype=float), r.converged.astype(float), r.stop_time,
                     r.summary["settling_time"], r.summary["peak_abs_u1"], r.summary["peak_abs_u2"]]
     csv = out / "runs.csv"
-    header_note = "# status codes: " + ", ".join(f"{i} {v}" for v, i in codes.items())
+    header_note = "# status as exit code: " + ", ".join(f"{i} {v}" for v, i in codes.items())
     np.savetxt(csv, np.column_stack(columns), delimiter=",", header=header_note + "\n" + ",".join(header), comments="",
                fmt="%.10g")
     files.append(csv)
