@@ -331,6 +331,10 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
                                   last=("study.md",))
     click.echo(table_markdown(result))
     click.echo(f"wrote {len(files)} files in {out} (study.md, study.json, runs.csv, figures/)")
+    if result.interrupted:
+        _err(f"interrupted: the study stopped after {len(result.records)} of {len(result.settings.variants)} "
+             "variant(s); the rows computed so far are written (status 'interrupted')")
+        sys.exit(EXIT_INTERRUPTED)
 
 
 @cli.command(name="scenarios")

@@ -271,6 +271,10 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     ScenarioError
         With a one-line message naming the key and the fix.
     """
+    if not isinstance(data, dict):
+        from labc.errors import LabcTypeError
+
+        raise LabcTypeError(f"scenario_from_dict: expected a dict of tables and keys, got {type(data).__name__}")
     _table(source, "", data, TOP_KEYS)
     task, controller = _task_and_controller(source, data)
     required = ("duration", "initial") + (("gains",) if controller == "labc" else ())
@@ -582,7 +586,14 @@ def load_scenario(path: str | Path) -> Scenario:
     ScenarioError
         The file is missing, is not TOML, or a key is wrong (one-line message).
     """
+    if not isinstance(path, (str, Path)):
+        from labc.errors import LabcTypeError
+
+        raise LabcTypeError(f"load_scenario: expected a file path or a shipped scenario name, got "
+                            f"{type(path).__name__}; for a dict use labc.scenario_from_dict")
     path_str = str(path)
+    if "\x00" in path_str or len(path_str) > 4096:
+        raise ScenarioError(f"{path_str[:60]!r}: not a usable file name; give the path of a .toml file")
     shipped = shipped_scenarios()
     if path_str in shipped and not Path(path_str).exists():
         text = shipped[path_str].read_text(encoding="utf-8")

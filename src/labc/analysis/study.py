@@ -123,6 +123,11 @@ class StudyResult:
     states: np.ndarray
     records: dict[str, BatchRecord]
 
+    @property
+    def interrupted(self) -> bool:
+        """True when Ctrl-C stopped the study (some variants may be missing or partial)."""
+        return any(np.any(r.status == Status.INTERRUPTED.value) for r in self.records.values())
+
     def table(self) -> list[dict[str, Any]]:
         """One row per variant: fractions of each outcome, percentiles of the metrics over the converged runs."""
         rows = []
@@ -191,6 +196,8 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
         callback = progress(variant, i, n_steps) if progress is not None else None
         x0 = loop.plant.from_chained(states)
         records[variant] = run_batch(loop, x0, (0.0, scenario.duration), options, progress=callback)
+        if np.any(records[variant].status == Status.INTERRUPTED.value):
+            break  # Ctrl-C: the variants done so far are kept, the others are not started
     return StudyResult(scenario=scenario, settings=settings, samples=samples, seed=seed, states=states,
                        records=records)
 

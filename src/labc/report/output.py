@@ -160,7 +160,9 @@ class OutputFolder:
     def remove_previous(self) -> None:
         """Delete the files an earlier labc command wrote here (nothing else)."""
         for name in (*RUN_MARKERS, OWNER_FILE):
-            _remove(self.path / name)
+            path = self.path / name
+            if path.is_symlink() or path.is_file():  # a folder of that name is not ours: left alone
+                _remove(path)
         for sub in ("figures", "data"):
             folder = self.path / sub
             if folder.is_symlink():

@@ -84,12 +84,12 @@ def reproduce(
     data_dir.mkdir(parents=True, exist_ok=True)
 
     _say(progress, "[1/5] sec 3.1 trajectory tracking, continuous controller")
-    tracking = simulate(load_scenario("paper-tracking"))
+    tracking = _checked(simulate(load_scenario("paper-tracking")))
     _say(progress, "[2/5] sec 3.2 positioning, continuous controller (expected: singular)")
-    pos_cont = simulate(load_scenario("paper-positioning"))
+    pos_cont = _checked(simulate(load_scenario("paper-positioning")))
     _say(progress, "[3/5] sec 3.2 positioning, sampled controller")
     sampled_scenario = load_scenario("paper-positioning-sampled")
-    pos_samp = simulate(sampled_scenario)
+    pos_samp = _checked(simulate(sampled_scenario))
     _say(progress, f"[4/5] spike height against T0 ({len(sample_times)} sample times x 2 derivative methods)")
     sweep = _spike_sweep(sampled_scenario, sample_times, first_crossing=pos_samp.d_crossings[0]["time"])
     runs = {"tracking": tracking, "positioning-continuous": pos_cont, "positioning-sampled": pos_samp}
@@ -106,6 +106,13 @@ def reproduce(
     return rep
 
 
+def _checked(run: Result) -> Result:
+    """A run of the reproduction; Ctrl-C during it stops the whole reproduction (nothing half made is written)."""
+    if run.status.value == "interrupted":
+        raise KeyboardInterrupt
+    return run
+
+
 def _spike_sweep(scenario, sample_times: Sequence[float], first_crossing: float) -> dict[str, list]:
     """Spike height of u2 at the first D crossing, and convergence, for each T0 and derivative method."""
     sweep: dict[str, list] = {"sample_time": [float(v) for v in sample_times]}
@@ -113,7 +120,7 @@ def _spike_sweep(scenario, sample_times: Sequence[float], first_crossing: float)
         for key in ("", "_peak", "_converged", "_status", "_stop"):
             sweep[f"{mode}{key}"] = []
         for T0 in sample_times:
-            run = simulate(scenario, sample_time=T0, derivatives=mode)
+            run = _checked(simulate(scenario, sample_time=T0, derivatives=mode))
             near = np.abs(run.t - first_crossing) <= SPIKE_WINDOW
             u2 = np.abs(run["u2"])
             final = max(abs(run[name][-1]) for name in ("xi1", "xi2", "xi3"))
