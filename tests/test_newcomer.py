@@ -1,0 +1,65 @@
+"""What a newcomer met: public analysis functions, poles without rounding noise, the sampled
+engine's output step, reading a run back."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import labc
+import labc.analysis
+from labc.cli import main
+
+
+def test_labc_analysis_exports_its_public_functions():
+    assert {"predict", "find_zeros", "error_solution", "search_crossing_free_gains", "run_study",
+            "RunSummary"} <= set(labc.analysis.__all__)
+    for name in labc.analysis.__all__:
+        assert callable(getattr(labc.analysis, name)), name
+    assert "predict" in dir(labc.analysis)
+    with pytest.raises(AttributeError):
+        labc.analysis.no_such_function  # noqa: B018
+
+
+@pytest.mark.parametrize("k0, k1, poles", [(0.36, 1.2, "-0.6, -0.6"), (0.25, 1.0, "-0.5, -0.5"),
+                                           (2.0, 3.0, "-2, -1")])
+def test_repeated_and_real_poles_are_printed_without_rounding_noise(capsys, k0, k1, poles):
+    assert main(["design", "--gains", f"{k0},{k1}"]) == 0
+    out = capsys.readouterr().out
+    assert f"poles = {poles}\n" in out and "j" not in out.split("\n")[0]
+    p = labc.Gains(k0, k1, 1, 1, 1, 1).poles(1)
+    assert np.isrealobj(p) and np.prod(p) == pytest.approx(k0) and -np.sum(p) == pytest.approx(k1)
+
+
+def test_analyze_prints_repeated_poles_as_real(capsys, write_toml):
+    path = write_toml("""
+name = "rep"
+task = "positioning"
+duration = 10.0
+[initial]
+xi = [0.6, 0.1, 0.2]
+xi_dot = [-0.9, 0.0, 0.0]
+[gains]
+k10 = 0.36
+k11 = 1.2
+k20 = 4.0
+k21 = 4.0
+k30 = 9.0
+k31 = 6.0
+""")
+    assert main(["analyze", str(path)]) == 0
+    out = capsys.readouterr().out
+    e1 = next(line for line in out.splitlines() if line.strip().startswith("e1 (19)"))
+    assert "-0.6, -0.6" in e1 and "j" not in e1
+    assert "e2 (21)  -2, -2" in out
+
+
+def test_the_sampled_engine_honours_output_step_or_refuses_it(tmp_path, capsys):
+    res = labc.simulate(labc.load_scenario("paper-positioning-sampled"), output_step=0.5)
+    np.testing.assert_allclose(np.diff(res.t), 0.5)
+    full = labc.simulate(labc.load_scenario("paper-positioning-sampled"))
+    assert res.summary["peak_abs_u2"] == full.summary["peak_abs_u2"]  # summarised on every sample
+    np.testing.assert_array_equal(res["u2"], full["u2"][::5])
+    assert main(["run", "paper-positioning-sampled", "--output-step", "0.25", "--out", str(tmp_path / "o")]) == 2
+    assert "simulation.output_step: 0.25 is not a whole multiple of simulation.sample_time = 0.1" in \
+        capsys.readouterr().err
