@@ -257,8 +257,13 @@ def _print_prediction(sc, pred) -> None:
     stop = pred.stop
     doubtful = pred.doubtful
     sampled = sc.simulation.sampled
-    if pred.bounded and zeros:
-        verdict = f"D has zeros, but the {sc.law.sacrificed} rule keeps xi2_ez bounded through them: no stop"
+    if zeros and all(z.verdict == "removable" for z in zeros):
+        verdict = "regular: every zero of D is removable (N vanishes there too); xi2_ez stays finite"
+    elif pred.bounded and zeros:
+        peak = max((abs(z.numerator) for z in zeros if z.numerator is not None), default=0.0)
+        verdict = (f"D has zeros where N does not vanish, but the {sc.law.sacrificed} rule keeps xi2_ez bounded "
+                   f"through them (abs(xi2_ez) <= abs(N)/(2 eps) = {peak / (2 * float(sc.law.epsilon)):.3g} at the "
+                   "largest): no stop; expect large u2 there")
     elif sampled and (stop is not None or doubtful is not None):
         action = ("stops at the first" if sc.simulation.on_singularity == "stop" else "runs through each")
         verdict = (f"the sampled controller {action} sign change of D between samples with N away from zero "
@@ -271,8 +276,6 @@ def _print_prediction(sc, pred) -> None:
                    f"({doubtful.numerator_noise:.1e}) of zero, so floating point cannot tell whether xi2_ez = N/D has "
                    "a pole there; the continuous run either passes it or stops there (exit 3, verdict undetermined)"
                    + (f"; singular at t = {stop.time:.4f} s in any case" if stop is not None else ""))
-    elif zeros:
-        verdict = "regular: every zero of D is removable (N vanishes there too); xi2_ez stays finite"
     else:
         verdict = "regular: D keeps its sign, xi2_ez = N/D stays finite on the horizon"
     click.echo(f"verdict: {verdict}")

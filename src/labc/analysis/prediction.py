@@ -199,7 +199,7 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
     g = scenario.gains
     T = scenario.duration
     sim = scenario.simulation
-    rtol, atol = (0.0, 0.0) if sim.sampled else (sim.rtol, sim.atol)
+    rtol, atol = sim.rtol, sim.atol  # the prediction is for the continuous loop at the scenario's tolerances
     trajectory = _trajectory(scenario)
     zeros = trajectory.zeros(scan_points)
     t = np.linspace(0.0, T, scan_points)
@@ -232,7 +232,7 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
         notes.append(f"damped sacrificed variable: xi2_ez stays bounded by abs(N)/(2 eps) with eps = "
                      f"{scenario.law.epsilon:g}; N at the zeros is predicted without the damping term")
     stop = first_stop(judged, bounded)
-    if stop is not None and any(z.time > stop.time for z in judged):
+    if stop is not None and any(z.time > stop.time for z in judged) and not sim.sampled:
         notes.append("with the paper's law the closed loop ends at the first zero it cannot pass; the later zeros "
                      "are those of D alone (N there is predicted as if the loop went on)")
     if scenario.law.u1_max is not None and float(np.max(np.abs(D))) > scenario.law.u1_max:
