@@ -322,7 +322,7 @@ def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray
         if low > 4 * max(nz[i - 1], nz[i], nz[i + 1]):
             continue
         sgn = float(sign[i])
-        res = minimize_scalar(lambda q: sgn * func(q), bounds=(float(t0), float(t2)), method="bounded",
+        res = minimize_scalar(lambda q, sgn=sgn: sgn * func(q), bounds=(float(t0), float(t2)), method="bounded",
                               options={"xatol": 1e-13 * max(1.0, abs(float(t1)))})
         tm, vm = float(res.x), float(sgn * func(float(res.x)))
         if vm < -noise_func(tm):

@@ -155,7 +155,6 @@ def run_continuous(
     seen: list[Zero] = []
     notes: list[str] = []
     guard = options.max_xi2_ez
-    stop: Stop | None = None
     simulator = {"kind": "continuous", "method": options.method, "rtol": options.rtol, "atol": options.atol,
                  "max_step": options.max_step}
 
