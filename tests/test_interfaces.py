@@ -202,7 +202,7 @@ def test_registries_pick_implementations_by_scenario_name():
         assert res.status == "completed" and res.metadata["controller"] == "linear-test"
     finally:
         del labc.CONTROLLERS["linear-test"]
-    with pytest.raises(ScenarioError, match="controller: 'linear-test' is not allowed"):
+    with pytest.raises(ScenarioError, match="controller: 'linear-test' is not a registered controller"):
         labc.scenario_from_dict({"name": "r", "task": "positioning", "controller": "linear-test",
                                  "duration": 1.0, "initial": {"xi": [0.5, 0.0, 0.0]}})
 

@@ -40,7 +40,7 @@ def test_each_verdict_follows_its_measurements():
     assert rp.verdict_theorem2("completed", True) == "agrees"
     assert rp.verdict_theorem2("diverged", True) == "differs: the continuous run ended diverged"
 
-    assert rp.verdict_positioning_converges(1e-5, True, "singular") == "agrees for the sampled controller only"
+    assert rp.verdict_positioning_converges(1e-5, True, "singular").startswith("agrees for the sampled controller only")
     assert rp.verdict_positioning_converges(1e-5, True, "completed") == "agrees"
     assert rp.verdict_positioning_converges(0.1, True, "singular").startswith("differs")
 
@@ -50,7 +50,15 @@ def test_each_verdict_follows_its_measurements():
 
     T0 = [0.5, 0.1, 0.01, 0.002]
     assert rp.verdict_spike(T0, [1.3, 46.0, 2.6e4, 8.5e6]).startswith("the spike height is set by the sample time")
+    assert "not monotonically" not in rp.verdict_spike(T0, [1.3, 46.0, 2.6e4, 8.5e6])
+    assert "not monotonically" in rp.verdict_spike(T0, [1.3, 2e4, 2.6e3, 8.5e6])
     assert rp.verdict_spike(T0, [10.0, 11.0, 10.5, 12.0]).startswith("the spike height depends little on T0")
+    assert rp.verdict_spike(T0, [1.3, 46.0, 2.6e4, 8.5e6], [False, True, True, False]) == "no sweep to judge"
+    sweep = {"sample_time": T0, "backward_converged": [False, True, True, True],
+             "exact_converged": [False] * 4}
+    text = rp.verdict_positioning_converges(1e-5, True, "singular", sweep)
+    assert "backward differences and T0 from 0.002 to 0.1 s (3 of the 4" in text
+    assert text.endswith("with exact derivatives every sampled run diverges")
 
 
 @pytest.fixture(scope="module")

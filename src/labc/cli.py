@@ -151,7 +151,9 @@ def analyze(scenario: str, as_json: bool) -> None:
     sc = labc.load_scenario(scenario)
     pred = predict(sc)
     if as_json:
-        click.echo(json.dumps(pred.to_dict(), indent=2))
+        from labc.simulate.result import _jsonable
+
+        click.echo(json.dumps(_jsonable(pred.to_dict()), indent=2, allow_nan=False))
         return
     _print_prediction(sc, pred)
 
@@ -225,6 +227,8 @@ def _complex(z: complex) -> str:
 
 
 def _print_prediction(sc, pred) -> None:
+    import numpy as np
+
     from labc.analysis.design import frequency_from_gains
 
     law = {"ratio": "the paper's xi2_ez = N/D", "damped": f"damped, eps = {sc.law.epsilon:g}",
@@ -268,13 +272,19 @@ def _print_prediction(sc, pred) -> None:
         action = ("stops at the first" if sc.simulation.on_singularity == "stop" else "runs through each")
         verdict = (f"the sampled controller {action} sign change of D between samples with N away from zero "
                    "(spikes in u2 at each)")
+    elif pred.stops_at_start:
+        verdict = ("STOPS AT t = 0: D = 0 at the start, so xi2_ez = N/D has no value; the run stops at once "
+                   "(exit 3). Start off D = 0 (another xi1 or xi1'), change k10, k11, or use a [plan]")
     elif stop is not None and doubtful is None:
         verdict = (f"SINGULAR at t = {stop.time:.4f} s: the continuous run stops there (labc run exits 3). Remedies: "
                    "labc design --search, a [plan], law.sacrificed = 'damped', or a sampled controller")
     elif doubtful is not None:
-        verdict = (f"UNDETERMINED at t = {doubtful.time:.4f} s: N = {doubtful.numerator:.3e} is within its error "
-                   f"({doubtful.numerator_noise:.1e}) of zero, so floating point cannot tell whether xi2_ez = N/D has "
-                   "a pole there; the continuous run either passes it or stops there (exit 3, verdict undetermined)"
+        n_text = "undefined" if doubtful.numerator is None else f"{doubtful.numerator:.3e}"
+        e_text = "n/a" if doubtful.numerator_noise is None or not np.isfinite(doubtful.numerator_noise) else \
+            f"{doubtful.numerator_noise:.1e}"
+        verdict = (f"UNDETERMINED at t = {doubtful.time:.4f} s: N = {n_text} is within its error ({e_text}) of zero, "
+                   "so floating point cannot tell whether xi2_ez = N/D has a pole there; the continuous run either "
+                   "passes it or stops there (exit 3, verdict undetermined)"
                    + (f"; singular at t = {stop.time:.4f} s in any case" if stop is not None else ""))
     else:
         verdict = "regular: D keeps its sign, xi2_ez = N/D stays finite on the horizon"
@@ -305,7 +315,7 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
     import labc
     from labc.analysis.study import run_study
     from labc.report.output import OutputFolder, safe_folder_name
-    from labc.report.study_report import table_markdown, write_study
+    from labc.report.study_report import table_markdown, table_note, write_study
 
     fmt_list = _formats(formats)
     if samples < 1 or samples > MAX_STUDY_SAMPLES:
@@ -333,6 +343,7 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
         files = folder.write_tree(lambda staging: write_study(result, staging, command, formats=fmt_list),
                                   last=("study.md",))
     click.echo(table_markdown(result))
+    click.echo(table_note(result))
     click.echo(f"wrote {len(files)} files in {out} (study.md, study.json, runs.csv, figures/)")
     if result.interrupted:
         _err(f"interrupted: the study stopped after {len(result.records)} of {len(result.settings.variants)} "
@@ -451,7 +462,7 @@ def main(argv: list[str] | None = None) -> int:
     except click.ClickException as exc:
         ctx = getattr(exc, "ctx", None)
         where = f"; see '{ctx.command_path} --help'" if ctx is not None else "; see 'labc --help'"
-        _err(f"error: {exc.format_message()}{where}".replace("\n", " "))
+        _err(f"error: {exc.format_message().rstrip('.')}{where}".replace("\n", " "))
         return EXIT_BAD_INPUT
     except ScenarioError as exc:
         _err(f"error: {exc}")

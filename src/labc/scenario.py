@@ -173,8 +173,7 @@ class Scenario:
         data["simulation"].update(changes)
         data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
         # Errors in the changed keys come from the caller (a command-line option), not the file.
-        names = ", ".join(f"simulation.{k}" for k in changes)
-        return scenario_from_dict(data, source=f"{self.source} with options {names}")
+        return scenario_from_dict(data, source=f"{self.source} (an option overrides [simulation])")
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario as plain data (every default filled in)."""
@@ -336,7 +335,12 @@ def _task_and_controller(source: str, data: dict[str, Any]) -> tuple[str, str]:
             raise _fail(source, "task", f"{task!r} contradicts controller = {raw!r}",
                         f"write task = {raw!r} and controller = 'labc' (or delete task)")
         return raw, "labc"
-    controller = _choice(source, "controller", raw, tuple(CONTROLLERS) + LEGACY_CONTROLLERS)
+    if raw not in CONTROLLERS:
+        names = ", ".join(repr(c) for c in CONTROLLERS)
+        raise _fail(source, "controller", f"{raw!r} is not a registered controller",
+                    f"use one of {names} (a controller of your own is registered from Python with "
+                    "labc.register_controller; the command line cannot load your code)")
+    controller = raw
     if "task" not in data:
         raise _fail(source, "task", "missing", "add task = 'tracking' or task = 'positioning'")
     return _choice(source, "task", data["task"], TASKS), controller
@@ -554,7 +558,7 @@ def check_references(scenario: Scenario, points: int = REFERENCE_CHECK_POINTS) -
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise _fail(scenario.source, "reference.xi1",
-                    f"xi1_ref'' = {d1[i]:.3g} at t = {t[i]:.6g} s, so xi2_ref = xi3_ref''/xi1_ref'' is undefined there",
+                    f"xi1_ref'' = {d1[i] + 0.0:.3g} at t = {t[i]:.6g} s, so xi2_ref = xi3_ref''/xi1_ref'' is undefined there",
                     "give reference.xi2 instead of xi3 (xi3 is then built admissible), all three references, or an "
                     "xi1 whose second derivative keeps one sign")
     with np.errstate(all="ignore"):

@@ -10,7 +10,8 @@ Definitions (``docs/cli.md`` repeats them):
 * **settling time of an error** ``e``: the first output time after which ``abs(e)`` stays
   below ``SETTLING_FRACTION`` (2 %) of its largest value over the run, the classical
   2 % band. An error that starts at 1e-3 and decays settles when it is below 2e-5, not at
-  the first sample. Errors whose peak is below ``SETTLING_FLOOR`` are settled from the start.
+  the first sample. Errors that never exceed ``SETTLING_FLOOR_FRACTION`` (a thousandth) of
+  ``tolerance`` are settled from the start: below that they are integration noise.
 * **settling time** (of the run): the first output time after which every target error
   (the tracking errors; for positioning, xi1, xi2, xi3: the distance to the origin) stays
   below ``tolerance`` (1e-3): the absolute criterion of the study.
@@ -30,8 +31,8 @@ import numpy as np
 
 #: Settling band of each error, relative to its peak over the run.
 SETTLING_FRACTION = 0.02
-#: Errors that never exceed this are settled from the start.
-SETTLING_FLOOR = 1e-12
+#: Errors that never exceed this fraction of the tolerance are settled from the start (noise).
+SETTLING_FLOOR_FRACTION = 1e-3
 #: Absolute tolerance of convergence and of the run's settling time.
 TOLERANCE = 1e-3
 
@@ -101,7 +102,8 @@ class RunSummary:
         self.errors, self.targets = tuple(errors), tuple(targets)
         self.peaks, self.minima = tuple(peaks), tuple(minima)
         self.shape, self.tolerance = tuple(shape), float(tolerance)
-        self._settle = {e: _Settling(self.shape, SETTLING_FRACTION, SETTLING_FLOOR) for e in self.errors}
+        floor = SETTLING_FLOOR_FRACTION * self.tolerance
+        self._settle = {e: _Settling(self.shape, SETTLING_FRACTION, floor) for e in self.errors}
         self._settle_all = _Settling(self.shape, 0.0, self.tolerance)
         self._peak = {s: np.zeros(self.shape) for s in self.peaks}
         self._min = {s: np.full(self.shape, np.inf) for s in self.minima}

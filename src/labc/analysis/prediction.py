@@ -56,6 +56,7 @@ class Prediction:
     rtol: float
     atol: float
     notes: list[str] = field(default_factory=list)
+    stops_at_start: bool = False
 
     @property
     def d_zero_crossings(self) -> list[float]:
@@ -69,14 +70,20 @@ class Prediction:
 
     @property
     def stop(self) -> Zero | None:
-        """The zero where a continuous run of this scenario stops (None: it passes them all)."""
+        """The zero where a continuous run of this scenario stops (None: it passes them all).
+
+        D = 0 at t = 0 with the paper's ratio stops a run at once whatever N is: xi2_ez = N/D
+        has no value to start from.
+        """
+        if self.stops_at_start and self.zeros:
+            return self.zeros[0]
         return first_stop(self.zeros, self.bounded)
 
     @property
     def doubtful(self) -> Zero | None:
         """The first undetermined zero before :attr:`stop` (a run may stop there), if any."""
         stop = self.stop
-        if self.bounded:
+        if self.bounded or self.stops_at_start:
             return None
         return next((z for z in self.zeros if z.verdict == "undetermined" and (stop is None or z.time < stop.time)),
                     None)
@@ -240,20 +247,26 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
                      "saturates; D is that of the saturated xi1 subsystem")
     if sim.sampled:
         notes.append("predictions are for the continuous closed loop; the sampled controller sees each crossing "
-                     "between two samples")
+                     "between two samples, and judges it against rounding only (its plant moves by the exact "
+                     "flow), so more of its zeros come out singular than here")
     notes.append(f"verdicts at rtol = {rtol:g}, atol = {atol:g}: N is 'undetermined' where it is within its "
                  "rounding and integration error of zero")
+    from labc.simulate import reference_notes
+
+    notes += reference_notes(scenario)
     from labc.analysis.design import rest_to_rest
 
     if rest_to_rest(scenario):
         notes.append("rest-to-rest positioning without a plan (xi1'(0) = 0, xi1(0) != 0): D = xi1'' must change "
                      "sign before xi1 comes to rest, for any gains (docs/singularity.md)")
     i_min = int(np.argmin(np.abs(D)))
-
+    at_start = bool(not bounded and D[0] == 0.0 and judged and judged[0].time == 0.0)
+    if at_start:
+        notes.append("D = 0 at t = 0: the paper's xi2_ez = N/D has no value to start from, so a run stops at once")
     return Prediction(
         scenario=scenario.name, task=scenario.task, law=scenario.law.sacrificed, duration=T, zeros=judged,
         bounded=bounded, min_abs_D=float(abs(D[i_min])), min_abs_D_time=float(t[i_min]),
         poles={f"e{i}": [complex(z) for z in g.poles(i)] for i in (1, 2, 3)},
         ordering_holds=pole_ordering_holds(g), rest_to_rest=rest_to_rest(scenario), rtol=rtol, atol=atol,
-        notes=notes,
+        notes=notes, stops_at_start=at_start,
     )

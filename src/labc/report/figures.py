@@ -102,7 +102,10 @@ def line_figure(
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
         if any(c.label for c in curves):
-            ax.legend(loc=legend_loc, framealpha=0.85)
+            if legend_loc == "below":  # outside the axes, where it cannot hide data
+                ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=2, framealpha=0.85)
+            else:
+                ax.legend(loc=legend_loc, framealpha=0.85)
         return _save(fig, ax, path_stem, title, note, formats)
 
 
@@ -146,8 +149,15 @@ def _fit_before(ax, curves: Sequence[Curve], stop: float) -> None:
 
 
 def _save(fig, ax, path_stem: Path, title: str, note: str | None, formats: Sequence[str]) -> list[Path]:
-    """Set the title (with the note as a smaller second line), write every format, close."""
-    ax.set_title(title if not note else f"{title}\n{note}", fontsize=8 if not note else 7)
+    """Set the title (with the note as a smaller second line), write every format, close.
+
+    Long titles and notes are wrapped, so that nothing is cut at the edge of a column-wide figure.
+    """
+    import textwrap
+
+    width = 58
+    text = "\n".join(textwrap.wrap(title, width) + (textwrap.wrap(note, width + 8) if note else []))
+    ax.set_title(text, fontsize=8 if not note else 7)
     written = []
     for fmt in formats:
         out = path_stem.with_suffix(f".{fmt}")
@@ -233,7 +243,7 @@ def plot_result(result, kind: str = "states"):
     panels = _panels(result, kind)
     if not panels:
         raise ValueError(f"kind {kind!r}: this result has no such signals (columns: {', '.join(result.columns)})")
-    stop = result.stop.time if result.stop is not None and result.status.value == "singular" else None
+    stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged") else None
     symlog = result.status.value == "diverged"
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(len(panels), 1, figsize=(6.0, 1.9 * len(panels) + 0.4), sharex=True,
@@ -276,7 +286,7 @@ def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",
     out_dir = Path(out_dir)
     name = result.scenario.get("name", "run")
     note = _run_note(result)
-    stop = result.stop.time if result.stop is not None and result.status.value == "singular" else None
+    stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged") else None
     symlog = result.status.value == "diverged"
     files: list[Path] = []
     for kind in ("states", "inputs"):
@@ -295,8 +305,10 @@ def _run_note(result) -> str | None:
     parts = []
     if sim.get("kind") == "sampled":
         parts.append(f"sampled, T0 = {sim['sample_time']:g} s, {sim.get('derivatives')} derivatives")
+    elif sim.get("kind") == "continuous":
+        parts.append(f"continuous, {sim.get('method')}, rtol {sim.get('rtol'):g}")
     if result.stop is not None:
-        parts.append(f"{result.status.value} at t = {result.stop.time:.4f} s")
+        parts.append(f"{result.status.value} at t = {result.stop.time:.4g} s")
     return "; ".join(parts) or None
 
 

@@ -84,6 +84,7 @@ class OutputFolder:
 
     # -- lifecycle ---------------------------------------------------------------------
     def __enter__(self) -> "OutputFolder":
+        self._created = not self.path.exists()
         try:
             if self.path.is_symlink():
                 raise ScenarioError(f"{self.option}: is a symbolic link; give a real folder")
@@ -109,6 +110,11 @@ class OutputFolder:
             pass
         finally:
             self._release_lock()
+            if getattr(self, "_created", False) and not self.written:
+                try:  # a folder this command made and then wrote nothing into (interrupted, failed) goes
+                    self.path.rmdir()
+                except OSError:
+                    pass
 
     def _acquire_lock(self) -> None:
         lock = self.path / LOCK_FILE
@@ -197,6 +203,7 @@ class OutputFolder:
         fd, tmp_name = tempfile.mkstemp(prefix=".tmp-", suffix=final.suffix, dir=final.parent)
         os.close(fd)
         tmp = Path(tmp_name)
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a result file gets the user's usual mode
         try:
             writer(tmp)
             with open(tmp, "rb+") as fh:
@@ -255,6 +262,12 @@ class OutputFolder:
             except OSError:
                 pass
         return out
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _remove(path: Path) -> None:

@@ -152,22 +152,24 @@ def _paper_figures(fig_dir: Path, data_dir: Path, trk: Result, pos: Result, form
     T, p = pos.t, pos.signals
     sim = pos.metadata["simulator"]
     note = f"sampled, T0 = {sim['sample_time']:g} s, {sim['derivatives']} differences"
+    tsim = trk.metadata["simulator"]
+    cont = f"continuous, {tsim['method']}, rtol {tsim['rtol']:g}"
     xl = "time t (s)"
     files: list[Path] = []
     files += _figure(fig_dir, data_dir, "fig01_tracking_xi1",
                      [Curve(t, s["xi1"], "$\\xi_1$"), Curve(t, s["xi1_ref"], "$\\xi_{1,ref}$", RED, "--")],
-                     formats, xlabel=xl, ylabel="$\\xi_1$", title="Figure 1: trajectory tracking of $\\xi_1$")
+                     formats, xlabel=xl, ylabel="$\\xi_1$", title="Figure 1: trajectory tracking of $\\xi_1$", note=cont)
     files += _figure(fig_dir, data_dir, "fig02_tracking_xi2",
                      [Curve(t, s["xi2_ez"], "$\\xi_{2,ez}$", GREEN), Curve(t, s["xi2"], "$\\xi_2$"),
                       Curve(t, s["xi2_ref"], "$\\xi_{2,ref}$", RED, "--")],
-                     formats, xlabel=xl, ylabel="$\\xi_2$", title="Figure 2: trajectory tracking of $\\xi_2$")
+                     formats, xlabel=xl, ylabel="$\\xi_2$", title="Figure 2: trajectory tracking of $\\xi_2$", note=cont)
     files += _figure(fig_dir, data_dir, "fig03_tracking_xi3",
                      [Curve(t, s["xi3"], "$\\xi_3$"), Curve(t, s["xi3_ref"], "$\\xi_{3,ref}$", RED, "--")],
-                     formats, xlabel=xl, ylabel="$\\xi_3$", title="Figure 3: trajectory tracking of $\\xi_3$")
+                     formats, xlabel=xl, ylabel="$\\xi_3$", title="Figure 3: trajectory tracking of $\\xi_3$", note=cont)
     files += _figure(fig_dir, data_dir, "fig04_tracking_u1", [Curve(t, s["u1"], "$u_1$")], formats, xlabel=xl,
-                     ylabel="$u_1$", title="Figure 4: control action $u_1$")
+                     ylabel="$u_1$", title="Figure 4: control action $u_1$", note=cont)
     files += _figure(fig_dir, data_dir, "fig05_tracking_u2", [Curve(t, s["u2"], "$u_2$")], formats, xlabel=xl,
-                     ylabel="$u_2$", title="Figure 5: control action $u_2$")
+                     ylabel="$u_2$", title="Figure 5: control action $u_2$", note=cont)
     zero = np.zeros_like(T)
     files += _figure(fig_dir, data_dir, "fig06_positioning_xi1",
                      [Curve(T, p["xi1"], "$\\xi_1$"), Curve(T, zero, "reference 0", RED, "--")], formats,
@@ -200,7 +202,7 @@ def _singularity_figures(fig_dir: Path, data_dir: Path, cont: Result, sweep: dic
     files = _figure(
         fig_dir, data_dir, "fig11_spike_height_vs_T0", curves,
         formats, x_name="T0", xlabel="sample time $T_0$ (s)", ylabel="spike height, max $|u_2|$",
-        logx=True, logy=True, title="Figure 11 (extra): u2 spike against $T_0$", legend_loc="upper right",
+        logx=True, logy=True, title="Figure 11 (extra): u2 spike against $T_0$", legend_loc="below",
         note="positioning test, first zero crossing of D",
     )
     t = cont.t
@@ -311,14 +313,25 @@ def verdict_theorem2(status: str, ordering: bool) -> str:
     return "agrees" if status == "completed" else f"differs: the continuous run ended {status}"
 
 
-def verdict_positioning_converges(sampled_final: float, sampled_completed: bool, continuous_status: str) -> str:
-    """Figs. 6, 7, 9: xi -> 0 and xi2_ez -> 0."""
+def verdict_positioning_converges(sampled_final: float, sampled_completed: bool, continuous_status: str,
+                                  sweep: dict[str, list] | None = None) -> str:
+    """Figs. 6, 7, 9: xi -> 0 and xi2_ez -> 0 (for which controllers, from the sweep over T0)."""
     sampled_ok = sampled_completed and sampled_final < CONVERGED
-    if sampled_ok and continuous_status != "completed":
-        return "agrees for the sampled controller only"
-    if sampled_ok:
+    if not sampled_ok:
+        return "differs: the sampled run does not reach the origin"
+    if continuous_status == "completed":
         return "agrees"
-    return "differs: the sampled run does not reach the origin"
+    text = "agrees for the sampled controller only"
+    if sweep:
+        T0 = np.asarray(sweep["sample_time"], dtype=float)
+        back = np.asarray(sweep["backward_converged"], dtype=bool)
+        exact = np.asarray(sweep["exact_converged"], dtype=bool)
+        if back.any():
+            text += (f", with backward differences and T0 from {T0[back].min():g} to {T0[back].max():g} s "
+                     f"({int(back.sum())} of the {len(T0)} sample times tried)")
+        text += ("; with exact derivatives every sampled run diverges" if not exact.any() else
+                 f"; with exact derivatives at {int(exact.sum())} sample time(s)")
+    return text
 
 
 def verdict_xi3_faster(settle_xi1: float | None, settle_xi3: float | None) -> str:
@@ -328,18 +341,30 @@ def verdict_xi3_faster(settle_xi1: float | None, settle_xi3: float | None) -> st
     return "differs"
 
 
-def verdict_spike(sample_times: Sequence[float], spikes: Sequence[float]) -> str:
-    """Fig. 10: how large is u2? The measured spike height against T0 says what sets it."""
+def verdict_spike(sample_times: Sequence[float], spikes: Sequence[float],
+                  converged: Sequence[bool] | None = None) -> str:
+    """Fig. 10: how large is u2? The measured spike height against T0 says what sets it.
+
+    The growth rate is the least-squares slope of log(spike) against log(T0) over the runs
+    that converge (a run that diverges later has a spike of the same kind, but its sample
+    time is outside the range in which the sampled loop works).
+    """
     T0 = np.asarray(sample_times, dtype=float)
     h = np.asarray(spikes, dtype=float)
     ok = np.isfinite(h) & (h > 0)
+    if converged is not None:
+        ok &= np.asarray(converged, dtype=bool)
     if ok.sum() < 3:
         return "no sweep to judge"
     slope = float(np.polyfit(np.log(T0[ok]), np.log(h[ok]), 1)[0])
     ratio = float(h[ok][np.argmin(T0[ok])] / h[ok][np.argmax(T0[ok])])
+    order = np.argsort(T0[ok])[::-1]
+    monotone = bool(np.all(np.diff(h[ok][order]) > 0))
     if slope < -1.0 and ratio > 100:
-        return (f"the spike height is set by the sample time, not by the controller design: it grows like "
-                f"T0^{slope:.2g} (x{ratio:.3g} from the largest to the smallest T0, Figure 11)")
+        return (f"the spike height is set by the sample time, not by the controller design: over the runs that "
+                f"converge (T0 = {T0[ok].min():g} to {T0[ok].max():g} s) it grows like T0^{slope:.2g} (least "
+                f"squares; x{ratio:.3g} from the largest to the smallest T0"
+                + ("" if monotone else ", not monotonically: where the nearest sample falls matters") + "; Figure 11)")
     return f"the spike height depends little on T0 (slope {slope:.2g} in log-log)"
 
 
@@ -400,7 +425,7 @@ def _claims(trk: Result, cont: Result, samp: Result, sweep: dict[str, list[float
         f"sampled controller at t = {samp.t[-1]:g} s: |xi1| = {_fmt(abs(p['xi1'][-1]))}, "
         f"|xi2| = {_fmt(abs(p['xi2'][-1]))}, |xi3| = {_fmt(abs(p['xi3'][-1]))}, "
         f"|xi2_ez| = {_fmt(abs(p['xi2_ez'][-1]))}; {samp.summary['singular_crossings']} singular D crossings "
-        "run through", verdict_positioning_converges(final, samp.completed, cont.status.value)))
+        "run through", verdict_positioning_converges(final, samp.completed, cont.status.value, sweep)))
     ts1 = _relative_settling(samp.t, p["xi1"])
     ts3 = _relative_settling(samp.t, p["xi3"])
     claims.append(Claim(
@@ -412,7 +437,7 @@ def _claims(trk: Result, cont: Result, samp: Result, sweep: dict[str, list[float
         "3.2", "u2 (Fig. 10): no magnitude is given",
         f"peak |u2| = {_fmt(sweep['backward'][i], 4)} at T0 = {sweep['sample_time'][i]:g} s (backward differences); "
         f"{_fmt(sweep['backward'][-1], 4)} at T0 = {sweep['sample_time'][-1]:g} s",
-        verdict_spike(sweep["sample_time"], sweep["backward"])))
+        verdict_spike(sweep["sample_time"], sweep["backward"], sweep["backward_converged"])))
     return claims
 
 

@@ -21,18 +21,37 @@ def _fmt(v: float | None, digits: int = 3) -> str:
 def table_markdown(result: StudyResult) -> str:
     """The study table as Markdown."""
     lines = [
-        "| variant | converged | singular | diverged | median peak abs(u1) | 95 % peak abs(u1) | median peak abs(u2) "
-        "| 95 % peak abs(u2) | max peak abs(u2) | median settling (s) | 95 % settling (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| variant | converged | singular | diverged | other | median peak abs(u1) | 95 % peak abs(u1) "
+        "| median peak abs(u2) | 95 % peak abs(u2) | max peak abs(u2) | median settling (s) | 95 % settling (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result.table():
+        other = 1.0 - r["converged"] - r["singular"] - r["diverged"]
         lines.append(
             f"| {r['variant']} | {100 * r['converged']:.1f} % | {100 * r['singular']:.1f} % | "
-            f"{100 * r['diverged']:.1f} % | "
+            f"{100 * r['diverged']:.1f} % | {100 * max(other, 0.0):.1f} % | "
             f"{_fmt(r['median_peak_u1'])} | {_fmt(r['p95_peak_u1'])} | {_fmt(r['median_peak_u2'])} | "
             f"{_fmt(r['p95_peak_u2'])} | {_fmt(r['max_peak_u2'])} | {_fmt(r['median_settling'], 4)} | "
             f"{_fmt(r['p95_settling'], 4)} |")
     return "\n".join(lines)
+
+
+def table_note(result: StudyResult) -> str:
+    """What the 'other' column holds, and whether the study was interrupted."""
+    parts = []
+    for r in result.table():
+        pieces = [f"{100 * r['completed'] - 100 * r['converged']:.1f} % completed without converging"]
+        if r["failed"]:
+            pieces.append(f"{100 * r['failed']:.1f} % failed")
+        if r["interrupted"]:
+            pieces.append(f"{100 * r['interrupted']:.1f} % interrupted")
+        parts.append(f"{r['variant']}: " + ", ".join(pieces))
+    text = "Other: " + "; ".join(parts) + "."
+    if result.interrupted:
+        missing = [v for v in result.settings.variants if v not in result.records]
+        text = ("**Interrupted (Ctrl-C)**: the runs stopped there are counted as interrupted"
+                + (f"; not run: {', '.join(missing)}" if missing else "") + ". " + text)
+    return text
 
 
 def write_study(result: StudyResult, out_dir: str | Path, command: str,
@@ -113,6 +132,8 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
         f"{sc.simulation.divergence_bound:g}.",
         "",
         table_markdown(result),
+        "",
+        table_note(result),
         "",
         *[f"![{f.stem}](figures/{f.name})\n" for f in files if f.suffix == ".png"],
     ]), encoding="utf-8")

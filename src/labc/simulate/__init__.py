@@ -132,19 +132,27 @@ def continuous_options(scenario: Scenario) -> ContinuousOptions:
 
 
 def reference_notes(scenario: Scenario) -> list[str]:
-    """Warnings about the references: a given xi2_ref that is not admissible with xi1_ref, xi3_ref."""
+    """Warnings about the references: not admissible as given, or an xi1_ref'' that leaves xi2 free."""
     ref = scenario.reference
-    if not all(k in ref for k in ("xi1", "xi2", "xi3")):
+    if scenario.task != "tracking":
         return []
+    notes = []
     x1, x2, x3 = scenario.references()
     t = np.linspace(0.0, scenario.duration, 2001)
-    lhs, rhs = x3.derivatives(t, 2)[2], x2(t) * x1.derivatives(t, 2)[2]
-    residual = float(np.max(np.abs(lhs - rhs)))
-    scale = max(float(np.max(np.abs(lhs))), float(np.max(np.abs(rhs))), 1e-300)
-    if residual <= 1e-9 * scale:
-        return []
-    return [f"the references are not admissible: max |xi3_ref'' - xi2_ref xi1_ref''| = {residual:.3g} on the "
-            "horizon, so the errors cannot all vanish; give only one of xi2, xi3"]
+    d1 = x1.derivatives(t, 2)[2]
+    if x2 is not None and np.any(d1 == 0.0):
+        first = float(t[np.flatnonzero(d1 == 0.0)[0]])
+        where = "on the whole horizon" if np.all(d1 == 0.0) else f"from t = {first:.4g} s on part of the horizon"
+        notes.append(f"xi1_ref'' = 0 {where}: there xi3'' = xi2 xi1'' does not depend on xi2, so the references "
+                     "do not determine xi2 and the law does not steer xi2 to xi2_ref (e2 need not converge)")
+    if all(k in ref for k in ("xi1", "xi2", "xi3")):
+        lhs, rhs = x3.derivatives(t, 2)[2], x2(t) * d1
+        residual = float(np.max(np.abs(lhs - rhs)))
+        scale = max(float(np.max(np.abs(lhs))), float(np.max(np.abs(rhs))), 1e-300)
+        if residual > 1e-9 * scale:
+            notes.append(f"the references are not admissible: max |xi3_ref'' - xi2_ref xi1_ref''| = {residual:.3g} "
+                         "on the horizon, so the errors cannot all vanish; give only one of xi2, xi3")
+    return notes
 
 
 __all__ = [

@@ -215,8 +215,8 @@ def run_batch(
         status[alive] = Status.INTERRUPTED.value
         stop_time[alive] = t
         alive[:] = False
-    if progress is not None and reported < n_steps:
-        progress(n_steps - reported)
+    if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
+        progress(n_steps - reported)  # members that all stopped early: the bar completes (not when interrupted)
     metrics = summary.result(status == Status.COMPLETED.value)
     return BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
                        zeros=seen, final_state=x,

@@ -197,6 +197,9 @@ def run_continuous(
     kwargs = {"max_step": options.max_step} if options.max_step else {}
     solver = METHODS[options.method](fun, t0, y0, t1, rtol=options.rtol, atol=options.atol, **kwargs)
     upcoming = list(predicted or [])
+    for z in [z for z in upcoming if z.time <= t0]:
+        seen.append(judged(z, t0, y0))  # a zero at the start that the law passes (removable, or a bounded law)
+        upcoming.remove(z)
     i_out = 0
     started = _time.monotonic()
     y_old, D_old = y0, (signal(first, info.denominator) if info is not None else None)

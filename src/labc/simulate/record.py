@@ -84,17 +84,27 @@ def singular_stop(loop: Any, zero: Zero, detected_at: float, state: np.ndarray, 
         event = f"{d} touches zero"
     else:
         event = f"{d} stays at zero (within rounding) from t = {zero.time:.4f} s to {zero.end:.4f} s"
+    n_text = "undefined" if N is None or not np.isfinite(N) else f"{N:.3e}"
     if zero.verdict == "singular":
-        what = f"{event} while {n} = {N:.3e} does not vanish, so {r} = {n}/{d} is unbounded"
+        what = f"{event} while {n} = {n_text} does not vanish, so {r} = {n}/{d} is unbounded"
+    elif N == 0.0:
+        what = f"{event} while {n} = 0 too: {r} = {n}/{d} is 0/0 there (verdict: undetermined)"
     else:
-        what = (f"{event} while {n} = {N:.3e} is within its error ({zero.numerator_noise:.1e}) of zero: whether "
+        err = zero.numerator_noise if zero.numerator_noise is not None else float("nan")
+        what = (f"{event} while {n} = {n_text} is within its error ({err:.1e}) of zero: whether "
                 f"{r} = {n}/{d} stays bounded cannot be decided in floating point (verdict: undetermined)")
     hint = ("try other gains or initial state (labc design --search), a [plan], law.sacrificed = 'damped', or the "
             "sampled controller with simulation.on_singularity = 'continue'") if d == "D" else \
         "try other gains or initial state"
     if zero.kind != "crossing" and zero.time <= detected_at and d == "D" and zero.time == 0.0:
-        hint = ("a constant xi1 reference started on gives D = 0: give xi1_ref a non-zero second derivative, "
-                "start off it, or use a [plan]")
+        if loop.task == "positioning" and np.all(np.abs(xi[:6]) == 0.0):
+            hint = "the state starts at the target (the origin, at rest): there is nothing to position"
+        elif loop.task == "positioning":
+            hint = ("the initial state makes D = k11 e1' + k10 e1 = 0 at t = 0: start with another xi1 or xi1', "
+                    "change k10 or k11, or use a [plan]")
+        else:
+            hint = ("a constant xi1 reference started on gives D = 0: give xi1_ref a non-zero second derivative, "
+                    "start off it, or use a [plan]")
     at = f"; at t = {detected_at:.4f} s {state_text}" + (f", {d} = {den:.3e}" if den is not None else "")
     message = f"singularity at t = {zero.time:.4f} s: {what} (the paper's Remark 2){at}; {hint}"
     return Stop(Status.SINGULAR, float(zero.time), message, quantity=d, value=den, detected_at=float(detected_at),
