@@ -55,6 +55,9 @@ def cli() -> None:
               help="Override [simulation] on_singularity: 'stop' or 'continue' (sampled controller only).")
 @click.option("--divergence-bound", type=float, default=None,
               help="Override [simulation] divergence_bound: states and inputs past it end the run as diverged.")
+@click.option("--max-rows", type=int, default=None,
+              help="Override [simulation] max_rows: most output rows (samples when sampled) a run may hold "
+                   "(default 1000000, about 1.2 GB).")
 @click.option("--no-figures", is_flag=True, help="Write only timeseries.csv and result.json.")
 @click.option("--format", "formats", default="png", show_default=True,
               help="Figure formats, comma separated (png, pdf, svg).")

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from labc import limits
 from labc.controllers import CONTROLLERS, GAIN_NAMES, PAPER_LAW, SACRIFICED_RULES, Controller, Gains, LawOptions
 from labc.errors import ScenarioError
 from labc.plants import PLANTS, Plant
@@ -59,6 +60,7 @@ SIMULATION_KEYS = (
     "max_xi2_ez",
     "divergence_bound",
     "wall_time",
+    "max_rows",
 )
 
 
@@ -91,6 +93,9 @@ class SimulationSettings:
         States and inputs past this magnitude end a run as ``diverged``.
     wall_time : float or None
         The continuous simulator gives up (status ``failed``) after this many seconds.
+    max_rows : int or None
+        Most rows (continuous) or samples (sampled) a run may hold; None:
+        :data:`labc.limits.DEFAULT_MAX_ROWS`. Checked by :meth:`Scenario.check_run_size`.
     """
 
     method: str = "DOP853"
@@ -104,6 +109,7 @@ class SimulationSettings:
     max_xi2_ez: float = 1e4
     divergence_bound: float = DIVERGENCE_BOUND
     wall_time: float | None = None
+    max_rows: int | None = None
 
     @property
     def sampled(self) -> bool:
@@ -197,12 +203,27 @@ class Scenario:
             data["plan"] = dict(self.plan)
         if self.law_given:
             data["law"] = dict(self.law_given)
-        limits = {k: v for k, v in (("u1", self.law.u1_max), ("u2", self.law.u2_max)) if v is not None}
-        if limits:
-            data["limits"] = limits
+        input_limits = {k: v for k, v in (("u1", self.law.u1_max), ("u2", self.law.u2_max)) if v is not None}
+        if input_limits:
+            data["limits"] = input_limits
         if self.study is not None:
             data["study"] = dict(self.study)
         return data
+
+    def check_run_size(self) -> None:
+        """Refuse, before anything is allocated, a run that would hold more rows than ``simulation.max_rows``.
+
+        Rows are duration / output_step for the continuous engine, duration / sample_time
+        samples for the sampled one (see ``docs/limits.md``).
+
+        Raises
+        ------
+        ScenarioError
+            Naming the key, the number of rows, the memory they would take and how to
+            raise ``simulation.max_rows``.
+        """
+        sim = self.simulation
+        limits.check_rows(self.source, self.duration, sim.sample_time, sim.output_step, sim.max_rows)
 
     def rest_to_rest_plan(self) -> RestToRestPlan | None:
         """The planned references of a ``[plan]`` positioning scenario (None otherwise)."""
@@ -219,26 +240,36 @@ def _fail(source: str, key: str, problem: str, fix: str) -> ScenarioError:
     return ScenarioError(f"{source}: {key}: {problem}; {fix}")
 
 
-def _number(source: str, key: str, value: Any, *, positive: bool = False) -> float:
+def _number(source: str, key: str, value: Any, *, positive: bool = False, ranged: bool = True) -> float:
+    """A finite number within the documented range of its key (:func:`labc.limits.check_number`)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _fail(source, key, f"expected a number, got {type(value).__name__} {value!r}", "write a number such as 1.0")
-    value = float(value)
+        raise _fail(source, key, f"expected a number, got {type(value).__name__} {limits.shown(value)}",
+                    "write a number such as 1.0")
+    try:
+        value = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        raise _fail(source, key, f"the integer {limits.shown(value)} is too large for a float",
+                    "write a number such as 1.0") from None
     if not math.isfinite(value):
         raise _fail(source, key, f"{value} is not finite", "write a finite number")
     if positive and value <= 0:
         raise _fail(source, key, f"{value} must be > 0", "write a positive number")
+    if ranged:
+        limits.check_number(source, key, value)
     return value
 
 
 def _triple(source: str, key: str, value: Any) -> tuple[float, float, float]:
     if not isinstance(value, list) or len(value) != 3:
-        raise _fail(source, key, f"expected a list of 3 numbers, got {value!r}", "write e.g. [1.0, 0.0, 0.001]")
+        raise _fail(source, key, f"expected a list of 3 numbers, got {limits.shown(value)}",
+                    "write e.g. [1.0, 0.0, 0.001]")
     return tuple(_number(source, f"{key}[{i}]", v) for i, v in enumerate(value))  # type: ignore[return-value]
 
 
 def _choice(source: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
     if value not in allowed:
-        raise _fail(source, key, f"{value!r} is not allowed", "use one of " + ", ".join(repr(a) for a in allowed))
+        raise _fail(source, key, f"{limits.shown(value)} is not allowed",
+                    "use one of " + ", ".join(repr(a) for a in allowed))
     return value
 
 
@@ -247,7 +278,8 @@ def _table(source: str, key: str, value: Any, allowed: tuple[str, ...]) -> dict[
         raise _fail(source, key, f"expected a table, got {type(value).__name__}", f"write a [{key}] table")
     for k in value:
         if k not in allowed:
-            raise _fail(source, f"{key}.{k}" if key else k, "unknown key", "allowed keys: " + ", ".join(allowed))
+            name = limits.shown(k)[1:-1]
+            raise _fail(source, f"{key}.{name}" if key else name, "unknown key", "allowed keys: " + ", ".join(allowed))
     return value
 
 
@@ -278,10 +310,11 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
             raise _fail(source, key, "missing", f"add the key '{key}' (see docs/scenario-format.md)")
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str):
-        raise _fail(source, "name", f"expected a string, got {name!r}", 'write name = "my-run"')
+        raise _fail(source, "name", f"expected a string, got {limits.shown(name)}", 'write name = "my-run"')
     description = data.get("description", "")
     if not isinstance(description, str):
-        raise _fail(source, "description", f"expected a string, got {description!r}", "write a quoted text")
+        raise _fail(source, "description", f"expected a string, got {limits.shown(description)}",
+                    "write a quoted text")
     duration = _number(source, "duration", data["duration"], positive=True)
     plant = _validate_plant(source, data.get("plant", {"kind": "chained"}))
 
@@ -294,9 +327,10 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     gains = _validate_gains(source, data.get("gains")) if "gains" in data or controller == "labc" else None
     reference = _validate_reference(source, task, data.get("reference"))
     simulation = _validate_simulation(source, data.get("simulation", {}))
+    _check_run_length(source, duration, simulation, data.get("study"))
     plan = _validate_plan(source, task, data.get("plan"), duration)
     law_given = dict(_table(source, "law", data.get("law", {}), LAW_KEYS))
-    limits = _table(source, "limits", data.get("limits", {}), LIMIT_KEYS)
+    input_limits = _table(source, "limits", data.get("limits", {}), LIMIT_KEYS)
     scenario = Scenario(
         name=name,
         task=task,
@@ -312,7 +346,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         controller=controller,
         plant=plant,
     )
-    law = _validate_law(source, scenario, law_given, limits)
+    law = _validate_law(source, scenario, law_given, input_limits)
     study = data.get("study")
     if study is not None:
         study = dict(_table(source, "study", study, STUDY_KEYS))
@@ -328,7 +362,7 @@ def _task_and_controller(source: str, data: dict[str, Any]) -> tuple[str, str]:
     if raw in LEGACY_CONTROLLERS:
         task = data.get("task", raw)
         if task != raw:
-            raise _fail(source, "task", f"{task!r} contradicts controller = {raw!r}",
+            raise _fail(source, "task", f"{limits.shown(task)} contradicts controller = {raw!r}",
                         f"write task = {raw!r} and controller = 'labc' (or delete task)")
         return raw, "labc"
     controller = _choice(source, "controller", raw, tuple(CONTROLLERS) + LEGACY_CONTROLLERS)
@@ -356,7 +390,7 @@ def _validate_gains(source: str, table: Any) -> Gains:
     for gname in GAIN_NAMES:
         if gname not in gains_table:
             raise _fail(source, f"gains.{gname}", "missing", f"add {gname} = <positive number>")
-        values[gname] = _number(source, f"gains.{gname}", gains_table[gname])
+        values[gname] = _number(source, f"gains.{gname}", gains_table[gname], ranged=False)
         if values[gname] <= 0:
             raise _fail(
                 source,
@@ -364,6 +398,7 @@ def _validate_gains(source: str, table: Any) -> Gains:
                 f"{values[gname]} must be > 0",
                 "error equation s^2 + k_i1 s + k_i0 is stable only with positive gains",
             )
+        limits.check_number(source, f"gains.{gname}", values[gname])
     return Gains(**values)
 
 
@@ -387,7 +422,7 @@ def _validate_plan(source: str, task: str, table: Any, duration: float) -> dict[
     return plan
 
 
-def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], limits: dict[str, Any]) -> LawOptions:
+def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], input_limits: dict[str, Any]) -> LawOptions:
     default = "planned" if scenario.plan is not None else "ratio"
     rule = _choice(source, "law.sacrificed", law.get("sacrificed", default), SACRIFICED_RULES)
     epsilon = 0.0
@@ -407,7 +442,7 @@ def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], limits: 
             epsilon = scenario.plan.get("epsilon") or float(scenario.rest_to_rest_plan().epsilon)
     if rule == "damped" and epsilon == 0.0:
         raise _fail(source, "law.epsilon", "missing for sacrificed = 'damped'", "add law.epsilon = 1e-3")
-    u_max = {k: _number(source, f"limits.{k}", v, positive=True) for k, v in limits.items()}
+    u_max = {k: _number(source, f"limits.{k}", v, positive=True) for k, v in input_limits.items()}
     return LawOptions(sacrificed=rule, epsilon=epsilon, u1_max=u_max.get("u1"), u2_max=u_max.get("u2"))
 
 
@@ -427,7 +462,8 @@ def _validate_reference(source: str, task: str, table: Any) -> dict[str, Any]:
         if key in table:
             value = table[key]
             if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-                raise _fail(source, f"reference.{key}", f"expected an expression in t or a number, got {value!r}",
+                raise _fail(source, f"reference.{key}",
+                            f"expected an expression in t or a number, got {limits.shown(value)}",
                             'write e.g. "0.5*t**2"')
             if isinstance(value, (int, float)):
                 value = _number(source, f"reference.{key}", value)
@@ -443,10 +479,27 @@ def _validate_reference(source: str, task: str, table: Any) -> dict[str, Any]:
                         "delete it, or give xi2 instead of xi3")
         value = table["xi3_initial"]
         if not isinstance(value, list) or len(value) != 2:
-            raise _fail(source, "reference.xi3_initial", f"expected [xi3_ref(0), xi3_ref'(0)], got {value!r}",
+            raise _fail(source, "reference.xi3_initial",
+                        f"expected [xi3_ref(0), xi3_ref'(0)], got {limits.shown(value)}",
                         "write e.g. [0.0, 0.0]")
         out["xi3_initial"] = [_number(source, f"reference.xi3_initial[{i}]", v) for i, v in enumerate(value)]
     return out
+
+
+def _check_run_length(source: str, duration: float, sim: SimulationSettings, study: Any) -> None:
+    """Steps and samples that the duration and the step keys imply (``docs/limits.md``)."""
+    if sim.sample_time is not None and sim.sample_time > duration:
+        raise _fail(source, "simulation.sample_time",
+                    f"{sim.sample_time:g} s is longer than the duration ({duration:g} s): the run would have one sample",
+                    "use a sample time shorter than the duration")
+    if sim.max_step is not None:
+        limits.check_run_length(source, "simulation.max_step", duration, sim.max_step, limits.MAX_INTEGRATOR_STEPS,
+                                "MAX_INTEGRATOR_STEPS", "integrator steps")
+    step = study.get("step") if isinstance(study, dict) else None
+    if isinstance(step, (int, float)) and not isinstance(step, bool):
+        step = _number(source, "study.step", step, positive=True)
+        limits.check_run_length(source, "study.step", duration, step, limits.MAX_STUDY_STEPS, "MAX_STUDY_STEPS",
+                                "RK4 steps")
 
 
 def _validate_simulation(source: str, table: Any) -> SimulationSettings:
@@ -458,9 +511,11 @@ def _validate_simulation(source: str, table: Any) -> SimulationSettings:
                 "wall_time"):
         if key in table:
             kw[key] = _number(source, f"simulation.{key}", table[key], positive=True)
-    if kw.get("rtol", 1.0) < 1e-14:
-        raise _fail(source, "simulation.rtol", f"{kw['rtol']} is below what double precision can honour",
-                    "use rtol >= 1e-14")
+    if "max_rows" in table:
+        rows = _number(source, "simulation.max_rows", table["max_rows"], positive=True)
+        if not rows.is_integer():
+            raise _fail(source, "simulation.max_rows", f"{rows:g} is not a whole number", "write e.g. 2000000")
+        kw["max_rows"] = int(rows)
     if "derivatives" in table:
         kw["derivatives"] = _choice(source, "simulation.derivatives", table["derivatives"], DERIVATIVE_MODES)
     if "on_singularity" in table:
@@ -594,14 +649,19 @@ def load_scenario(path: str | Path) -> Scenario:
             names = ", ".join(sorted(shipped))
             raise ScenarioError(f"{path_str}: no such file; give a TOML scenario file or a shipped name ({names})")
         try:
+            limits.check_file_size(path_str, p.stat().st_size)  # before reading it
             text = p.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
             raise ScenarioError(f"{path_str}: cannot read ({exc}); give a UTF-8 TOML file") from None
         source = p.name
+    limits.check_toml_text(source, text)  # size and nesting, before the (recursive) TOML reader
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML ({exc}); fix the syntax at that line") from None
+    except RecursionError:  # pragma: no cover - check_toml_text refuses deep nesting first
+        raise ScenarioError(f"{source}: nested too deeply to read; flatten the arrays and tables") from None
+    limits.check_data_depth(source, data)
     return scenario_from_dict(data, source=source)
 
 

@@ -79,7 +79,8 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     **options
         Overrides of the scenario's ``[simulation]`` keys, validated the same way:
         ``method``, ``rtol``, ``atol``, ``max_step``, ``output_step``, ``sample_time``,
-        ``derivatives``, ``on_singularity``, ``max_xi2_ez``, ``divergence_bound``, ``wall_time``.
+        ``derivatives``, ``on_singularity``, ``max_xi2_ez``, ``divergence_bound``, ``wall_time``,
+        ``max_rows``.
 
     Returns
     -------
@@ -87,6 +88,12 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
         ``status`` says how the run ended (:class:`labc.outcome.Status`); a run that did not
         complete has ``stop`` set and keeps its partial data. Nothing is raised for a
         singular, diverged, failed or interrupted run.
+
+    Raises
+    ------
+    ScenarioError
+        An option is wrong, or the run would hold more rows than ``simulation.max_rows``
+        (:meth:`Scenario.check_run_size`).
 
     Examples
     --------
@@ -101,6 +108,8 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
                             f"{type(scenario).__name__}; load it with labc.load_scenario(path)")
     if options:
         scenario = scenario.with_simulation(**options)
+    if times is None:
+        scenario.check_run_size()  # before anything is allocated (labc.limits)
     loop = closed_loop(scenario, controller, plant)
     sim = scenario.simulation
     x0 = loop.plant.from_chained(np.array(scenario.initial_state, dtype=float))
