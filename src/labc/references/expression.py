@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import ast
 import math
+import warnings
 from collections.abc import Callable
 
 import sympy
 
+from labc import limits
 from labc.errors import LabcError
 
 __all__ = [
@@ -32,12 +34,14 @@ __all__ = [
 #: SymPy decide e.g. that ``sin(t)`` is real, which the realness check relies on.
 T = sympy.Symbol("t", real=True)
 
-#: Longest accepted expression text (guards against pathological inputs).
-MAX_EXPRESSION_LENGTH = 1000
+#: Longest accepted expression text: the default of
+#: :data:`labc.limits.MAX_EXPRESSION_LENGTH` (set that one to change the limit).
+MAX_EXPRESSION_LENGTH = limits.MAX_EXPRESSION_LENGTH
 
-#: Largest accepted absolute value of a constant exponent.  Guards e.g.
+#: Largest accepted absolute value of a constant exponent: the default of
+#: :data:`labc.limits.MAX_EXPONENT` (set that one to change the limit).  Guards e.g.
 #: ``10**10**10``, which would otherwise make SymPy build a huge integer.
-MAX_EXPONENT = 100
+MAX_EXPONENT = limits.MAX_EXPONENT
 
 # Constant powers whose result would exceed 10**_MAX_POWER_DIGITS are rejected
 # while building; this stops ``((10**100)**100)**100`` long before it hangs.
@@ -238,10 +242,10 @@ class _Builder:
             isinstance(inner, ast.Constant)
             and isinstance(inner.value, (int, float))
             and not isinstance(inner.value, bool)
-            and abs(inner.value) > MAX_EXPONENT
+            and abs(inner.value) > limits.MAX_EXPONENT
         ):
             raise self.fail(
-                f"exponent {self.piece(node)} is too large (|exponent| > {MAX_EXPONENT}); "
+                f"exponent {self.piece(node)} is too large (|exponent| > {limits.MAX_EXPONENT}); "
                 "use a smaller exponent"
             )
 
@@ -257,10 +261,10 @@ class _Builder:
                 "real number; "
                 "use a real exponent"
             ) from None
-        if not math.isfinite(exp_value) or exp_value > MAX_EXPONENT:
+        if not math.isfinite(exp_value) or exp_value > limits.MAX_EXPONENT:
             raise self.fail(
                 f"exponent {self.piece(node.right)} in {self.piece(node)} is too large "
-                f"(|exponent| > {MAX_EXPONENT}); use a smaller exponent"
+                f"(|exponent| > {limits.MAX_EXPONENT}); use a smaller exponent"
             )
         if base.is_number and base != 0 and exp_value > 0:
             # Estimate the number of decimal digits of the constant result so a
@@ -319,7 +323,20 @@ class _Builder:
                 f"function {name!r} takes exactly one argument, got {len(node.args)} in "
                 f"{self.piece(node)}"
             )
-        return ALLOWED_FUNCTIONS[name](self.build(node.args[0]))
+        argument = self.build(node.args[0])
+        value = ALLOWED_FUNCTIONS[name](argument)
+        if argument.is_number:
+            # SymPy keeps e.g. asin(9) unevaluated, and it is complex: refuse it here.
+            try:
+                z = complex(value.evalf(15))
+            except (TypeError, ValueError, OverflowError):
+                return value
+            if z.imag != 0 and abs(z.imag) > 1e-12 * max(1.0, abs(z.real)):
+                raise self.fail(
+                    f"{self.piece(node)} is not real (it is {z:.6g}); use an argument in the "
+                    f"domain of {name}"
+                )
+        return value
 
 
 def check_real_expression(expr: sympy.Expr, text: str) -> None:
@@ -402,9 +419,11 @@ def parse_expression(text: str) -> sympy.Expr:
     ------
     ExpressionError
         With a one-line message naming the offending piece and the fix, for
-        any input outside the whitelist, syntax errors, empty or overlong text,
-        constant exponents with magnitude above :data:`MAX_EXPONENT`, and
-        results that are not finite and real.
+        any input outside the whitelist, syntax errors, empty text, text past
+        the limits of :mod:`labc.limits` (length, nesting depth, number of
+        calls), constant exponents with magnitude above
+        :data:`labc.limits.MAX_EXPONENT` (as written or once SymPy combines
+        powers), and results that are not finite and real (``asin(9)``).
 
     Examples
     --------
@@ -416,11 +435,11 @@ def parse_expression(text: str) -> sympy.Expr:
             f"expression must be a string, got {type(text).__name__}; write the formula as text, "
             "e.g. '0.5*t**2'"
         )
-    if len(text) > MAX_EXPRESSION_LENGTH:
-        raise ExpressionError(
-            f"expression {_shown(text, 40)}: text is {len(text)} characters long, more than "
-            f"the limit of {MAX_EXPRESSION_LENGTH}; shorten it or build the reference in Python"
-        )
+    # Length, nesting and calls are checked on the text, without recursion, before the
+    # parser (which recurses per level) sees it.
+    problem = limits.expression_text_problem(text)
+    if problem is not None:
+        raise ExpressionError(_one_line(f"expression {_shown(text, 40)}: {problem}"))
     stripped = text.strip()  # leading blanks would be an IndentationError otherwise
     if not stripped:
         raise ExpressionError(
@@ -428,7 +447,11 @@ def parse_expression(text: str) -> sympy.Expr:
         )
     builder = _Builder(stripped)
     try:
-        tree = ast.parse(stripped, mode="eval")
+        with warnings.catch_warnings():
+            # e.g. "1if t" or "\d": a SyntaxWarning would be printed; make it a syntax error.
+            warnings.simplefilter("error", SyntaxWarning)
+            warnings.simplefilter("error", DeprecationWarning)
+            tree = ast.parse(stripped, mode="eval")
     except SyntaxError as exc:
         raise builder.fail(
             f"syntax error {_syntax_location(stripped, exc)}: {exc.msg}; check the formula"
@@ -440,4 +463,26 @@ def parse_expression(text: str) -> sympy.Expr:
     except RecursionError:
         raise builder.fail("the formula is nested too deeply; simplify it") from None
     check_real_expression(expr, stripped)
+    _check_combined_powers(expr, stripped)
     return expr
+
+
+def _check_combined_powers(expr: sympy.Expr, text: str) -> None:
+    """Refuse powers whose constant exponent passes the limit once SymPy combined them.
+
+    ``(t**50)**3`` is written with small exponents but is ``t**150``: its integrals and
+    derivatives are as costly as those of a written ``t**150``.
+    """
+    for power in expr.atoms(sympy.Pow):
+        exponent = power.exp
+        if not exponent.is_number:
+            continue
+        try:
+            size = abs(complex(exponent.evalf(15)))
+        except (TypeError, ValueError, OverflowError):
+            size = math.inf
+        if not size <= limits.MAX_EXPONENT:
+            raise ExpressionError(_one_line(
+                f"expression {_shown(text)}: the power {_shown(str(power), 40)} has an exponent above "
+                f"{limits.MAX_EXPONENT} once SymPy combines the powers (labc.limits.MAX_EXPONENT, see "
+                "docs/limits.md); use smaller exponents"))
