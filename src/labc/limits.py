@@ -7,6 +7,10 @@ module constants, read when a check runs: a program that needs more sets, for in
 ``labc.limits.MAX_DURATION = 1e7`` before loading its scenario. ``docs/limits.md`` lists
 every limit with the reason for its value.
 
+The module also runs symbolic work on user expressions (SymPy differentiation and
+integration) in a worker process with a time limit, :func:`bounded_call`, because SymPy
+can take hours, or all the memory, on a short formula such as ``(1+t)**100*sin(t)``.
+
 Helpers that check text (:func:`expression_text_problem`) return a problem description,
 so the caller raises its own error type; helpers that check scenarios raise
 :class:`~labc.errors.ScenarioError` with the file name in front.
@@ -14,13 +18,19 @@ so the caller raises its own error type; helpers that check scenarios raise
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
+import multiprocessing
+import os
 import re
 import reprlib
-from collections.abc import Iterable
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-from labc.errors import ScenarioError
+from labc.errors import LabcError, ScenarioError
 
 __all__ = [
     "MAX_FILE_BYTES",
@@ -30,6 +40,10 @@ __all__ = [
     "MAX_FUNCTION_CALLS",
     "MAX_EXPONENT",
     "MAX_EXPRESSION_NODES",
+    "DIFFERENTIATION_TIMEOUT",
+    "INTEGRATION_TIMEOUT",
+    "WORKER_MEMORY",
+    "USE_WORKER",
     "MAX_DURATION",
     "MAX_STATE",
     "GAIN_RANGE",
@@ -48,6 +62,7 @@ __all__ = [
     "ROW_BYTES",
     "RANGES",
     "REASONS",
+    "BoundedCallError",
     "shown",
     "check_file_size",
     "check_toml_text",
@@ -59,6 +74,8 @@ __all__ = [
     "check_run_length",
     "check_rows",
     "estimated_rows",
+    "bounded_call",
+    "worker_session",
 ]
 
 # -- files ---------------------------------------------------------------------------------
@@ -98,6 +115,19 @@ MAX_EXPONENT = 100
 #: the limit (predicted from the growth of the previous orders) is refused before SymPy
 #: computes it.
 MAX_EXPRESSION_NODES = 20_000
+
+#: Seconds the worker may spend differentiating one expression (4 orders, with checks).
+DIFFERENTIATION_TIMEOUT = 10.0
+
+#: Seconds the worker may spend building one admissible xi3 reference (the double
+#: integral, its derivatives and the numerical check of the closed form).
+INTEGRATION_TIMEOUT = 20.0
+
+#: Bytes of address space the worker may add to what it starts with (Linux only).
+WORKER_MEMORY = 2 * 1024**3
+
+#: Run symbolic work in a worker process (False: in this process, without a time limit).
+USE_WORKER = True
 
 # -- magnitudes ----------------------------------------------------------------------------
 
@@ -598,3 +628,257 @@ def _bytes(n: float) -> str:
         if n >= size:
             return f"{n / size:.3g} {unit}"
     return f"{n / 1e3:.3g} kB"
+
+
+# -- symbolic work in a worker ---------------------------------------------------------------
+
+
+class BoundedCallError(Exception):
+    """Symbolic work did not finish: ``kind`` is ``"timeout"``, ``"memory"``, ``"crashed"`` or ``"error"``.
+
+    Attributes
+    ----------
+    kind : str
+        Why.
+    detail : str
+        One line: the exception's type and message (``"error"``), the exit code
+        (``"crashed"``), the time or memory limit.
+    """
+
+    def __init__(self, kind: str, detail: str) -> None:
+        super().__init__(f"{kind}: {detail}")
+        self.kind = kind
+        self.detail = detail
+
+
+#: True in a worker process: bounded calls made there run directly (the worker's own
+#: time limit covers them).
+_IN_WORKER = False
+_local = threading.local()
+
+
+def _one_line(text: str, limit: int = 160) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _outcome(func: Callable[..., Any], args: tuple[Any, ...]) -> tuple[str, Any]:
+    """Run ``func(*args)``: ("ok", value), ("labc", LabcError), ("memory", ""), or ("error", "Type: message")."""
+    try:
+        return "ok", func(*args)
+    except LabcError as exc:
+        return "labc", exc
+    except MemoryError:
+        return "memory", ""
+    except Exception as exc:  # noqa: BLE001 - SymPy raises many kinds; each becomes one line
+        return "error", _one_line(f"{type(exc).__name__}: {exc}")
+
+
+def _serve(conn: Any, memory: int | None) -> None:
+    """Body of the worker process: quiet, memory-limited; runs jobs until told to stop."""
+    global _IN_WORKER
+    _IN_WORKER = True
+    import signal
+    import warnings
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the worker
+    warnings.simplefilter("ignore")
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        sys.stdout = sys.stderr = open(os.devnull, "w")  # noqa: SIM115 - lives as long as the worker
+    except OSError:  # pragma: no cover - no /dev/null
+        pass
+    if memory is not None:
+        _limit_memory(memory)
+    while True:
+        try:
+            job = conn.recv()
+        except (EOFError, OSError):
+            break
+        if job is None:
+            break
+        status, value = _outcome(*job)
+        try:
+            conn.send((status, value))
+        except Exception as exc:  # noqa: BLE001 - e.g. a result that does not pickle
+            conn.send(("error", _one_line(f"{type(exc).__name__} while returning the result: {exc}")))
+    conn.close()
+
+
+def _limit_memory(extra: int) -> None:
+    """Cap the address space of this process at its current size plus ``extra`` bytes (Linux)."""
+    try:
+        import resource
+
+        with open("/proc/self/statm", encoding="ascii") as f:
+            size = int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+        cap = size + extra
+        if soft != resource.RLIM_INFINITY:
+            cap = min(cap, soft)
+        if hard != resource.RLIM_INFINITY:
+            cap = min(cap, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
+    except (ImportError, OSError, ValueError):  # pragma: no cover - not Linux
+        pass
+
+
+def _context() -> Any:
+    """The multiprocessing context of the worker: fork on Linux (cheap), spawn elsewhere; None if none."""
+    if multiprocessing.current_process().daemon:
+        return None  # a daemonic process may not have children
+    methods = multiprocessing.get_all_start_methods()
+    if sys.platform.startswith("linux") and "fork" in methods:
+        return multiprocessing.get_context("fork")
+    if "spawn" in methods:
+        return multiprocessing.get_context("spawn")
+    return None  # pragma: no cover
+
+
+class _Worker:
+    """One worker process, started at the first call; ended after a timeout (a new one starts next)."""
+
+    def __init__(self, ctx: Any) -> None:
+        self.ctx = ctx
+        self.process: Any = None
+        self.conn: Any = None
+
+    def start(self) -> bool:
+        """Start the worker process unless it runs; False if it cannot be started."""
+        if self.process is None:
+            parent, child = self.ctx.Pipe()
+            memory = WORKER_MEMORY if sys.platform.startswith("linux") else None
+            process = self.ctx.Process(target=_serve, args=(child, memory), daemon=True)
+            # Objects that exist now are left alone by the worker's garbage collector: a
+            # collection that visits them would copy every page of the forked heap.
+            gc.freeze()
+            try:
+                process.start()
+            except OSError:  # e.g. no more processes allowed
+                parent.close()
+                child.close()
+                return False
+            finally:
+                gc.unfreeze()
+            child.close()
+            self.process, self.conn = process, parent
+        return True
+
+    def call(self, func: Callable[..., Any], args: tuple[Any, ...], timeout: float) -> tuple[str, Any] | None:
+        """Run a job: its outcome, or None when no worker can be started (run it here then)."""
+        if not self.start():
+            return None
+        try:
+            self.conn.send((func, args))
+            if not self.conn.poll(timeout):
+                self.close(kill=True)
+                raise BoundedCallError("timeout", f"{timeout:g} s")
+            return self.conn.recv()
+        except (EOFError, OSError, BrokenPipeError):
+            code = self.process.exitcode if self.process is not None else None
+            self.close(kill=True)
+            if code == -9:
+                raise BoundedCallError("memory", "the worker was killed (signal 9: out of memory?)") from None
+            raise BoundedCallError("crashed", f"exit code {code}") from None
+        except BaseException:
+            self.close(kill=True)  # KeyboardInterrupt, or a job that does not pickle
+            raise
+
+    def close(self, kill: bool = False) -> None:
+        """End the worker (asked to stop, or killed)."""
+        process, conn, self.process, self.conn = self.process, self.conn, None, None
+        if process is None:
+            return
+        try:
+            if not kill:
+                conn.send(None)
+                process.join(1.0)
+        except (OSError, ValueError):
+            pass
+        finally:
+            if process.is_alive():
+                process.kill()
+            process.join()
+            conn.close()
+
+
+@contextlib.contextmanager
+def worker_session() -> Iterator[None]:
+    """Run every :func:`bounded_call` of the block in one worker process.
+
+    One process for the whole block (a scenario's references: several expressions and an
+    integral) instead of one per call; SymPy's cache is kept between the calls. Each call
+    keeps its own time limit; after a timeout the next call starts a new worker.
+    """
+    if getattr(_local, "session", None) is not None or _IN_WORKER or not USE_WORKER:
+        yield
+        return
+    ctx = _context()
+    if ctx is None:
+        yield
+        return
+    _local.session = _Worker(ctx)
+    try:
+        yield
+    finally:
+        session, _local.session = _local.session, None
+        session.close()
+
+
+def bounded_call(func: Callable[..., Any], args: tuple[Any, ...], timeout: float) -> Any:
+    """``func(*args)`` in a worker process that is ended after ``timeout`` seconds.
+
+    On Linux the worker is forked (about 10 ms); elsewhere it is spawned, which imports labc
+    again (about a second). Within :func:`worker_session` one worker serves every call.
+    The worker's address space may grow by :data:`WORKER_MEMORY`. Without a way to start a
+    worker (inside a daemonic process, or when :data:`USE_WORKER` is False) the call runs
+    here, without a time limit.
+
+    Parameters
+    ----------
+    func : callable
+        A module-level function (it is sent to the worker by name); its result must pickle.
+    args : tuple
+        Its arguments (they must pickle).
+    timeout : float
+        Seconds.
+
+    Returns
+    -------
+    Any
+        What ``func`` returned.
+
+    Raises
+    ------
+    LabcError
+        Whatever :class:`~labc.errors.LabcError` ``func`` raised (e.g. an ExpressionError).
+    BoundedCallError
+        ``func`` ran out of time or memory, the worker crashed, or ``func`` raised another
+        exception (``kind = "error"``, ``detail`` = its type and message).
+    KeyboardInterrupt
+        The worker is ended first.
+    """
+    if _IN_WORKER or not USE_WORKER:
+        return _result(*_outcome(func, args))
+    session = getattr(_local, "session", None)
+    if session is None:
+        with worker_session():
+            if getattr(_local, "session", None) is None:  # no worker possible here
+                return _result(*_outcome(func, args))
+            return bounded_call(func, args, timeout)
+    outcome = session.call(func, args, timeout)
+    if outcome is None:
+        outcome = _outcome(func, args)
+    return _result(*outcome)
+
+
+def _result(status: str, value: Any) -> Any:
+    if status == "ok":
+        return value
+    if status == "labc":
+        raise value
+    if status == "memory":
+        raise BoundedCallError("memory", f"more than {WORKER_MEMORY / 1024**3:g} GiB")
+    raise BoundedCallError("error", str(value))

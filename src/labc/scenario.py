@@ -550,18 +550,46 @@ def _build_references(scenario: Scenario) -> References:
         except ExpressionError as exc:
             raise _fail(scenario.source, f"reference.{key}", str(exc), "fix the expression") from None
 
-    xi1 = parsed("xi1")
-    xi2 = parsed("xi2") if "xi2" in ref else None
-    if "xi3" in ref:
-        return References(xi1=xi1, xi2=xi2, xi3=parsed("xi3"))
-    c0, c1 = ref.get("xi3_initial", [0.0, 0.0])
-    try:
-        xi3 = admissible_xi3(xi1, xi2, c0, c1)
-    except ExpressionError as exc:
-        reason = str(exc).split("; give [reference] xi3 explicitly")[0]
-        raise _fail(scenario.source, "reference (xi3 built from xi1 and xi2)", reason,
-                    "check xi1 and xi2 at t = 0, or give reference.xi3 explicitly") from None
+    # One worker process does the symbolic work of every expression (labc.limits).
+    with limits.worker_session():
+        xi1 = parsed("xi1")
+        xi2 = parsed("xi2") if "xi2" in ref else None
+        if "xi3" in ref:
+            return References(xi1=xi1, xi2=xi2, xi3=parsed("xi3"))
+        # xi1 and xi2 must be finite before SymPy integrates xi2*xi1'' (a clearer message).
+        t = np.linspace(0.0, scenario.duration, REFERENCE_CHECK_POINTS)
+        _check_finite(scenario, "reference.xi1", xi1, 4, t)
+        _check_finite(scenario, "reference.xi2", xi2, 2, t)
+        c0, c1 = ref.get("xi3_initial", [0.0, 0.0])
+        try:
+            xi3 = admissible_xi3(xi1, xi2, c0, c1)
+        except ExpressionError as exc:
+            message = str(exc).replace("[reference] xi3", "reference.xi3")
+            raise ScenarioError(f"{scenario.source}: reference (xi3 built from xi1 and xi2): {message}") from None
     return References(xi1=xi1, xi2=xi2, xi3=xi3, admissible=True)
+
+
+def _check_finite(scenario: Scenario, key: str, ref: Any, order: int, t: np.ndarray) -> np.ndarray:
+    """Derivatives 0..order of a reference on the grid ``t``; ScenarioError at the first non-finite one."""
+    with np.errstate(all="ignore"):
+        d = ref.derivatives(t, order)
+    bad = ~np.all(np.isfinite(d), axis=0)
+    if not bad.any():
+        return d
+    i = int(np.flatnonzero(bad)[0])
+    k = int(np.flatnonzero(~np.isfinite(d[:, i]))[0])
+    what = "the value" if k == 0 else f"derivative {k}"
+    value = d[k, i]
+    neighbours = [j for j in (i - 1, i + 1) if 0 <= j < len(t)]
+    if np.isnan(value) and neighbours and all(np.isfinite(d[k, j]) for j in neighbours):
+        raise _fail(scenario.source, key,
+                    f"{what} is NaN at t = {t[i]:.6g} s although finite next to it: a 0/0 such as sin(t)/t at t = 0 "
+                    "has a limit but cannot be evaluated there",
+                    "rewrite the formula without the 0/0 at that time")
+    cause = ("undefined there, e.g. log or sqrt of a negative number, or 0/0" if np.isnan(value)
+             else "overflow or division by zero")
+    raise _fail(scenario.source, key, f"{what} is not finite at t = {t[i]:.6g} s ({value}: {cause})",
+                "use a reference that is smooth and finite on [0, duration]")
 
 
 def check_references(scenario: Scenario, points: int = REFERENCE_CHECK_POINTS) -> None:
@@ -585,17 +613,8 @@ def check_references(scenario: Scenario, points: int = REFERENCE_CHECK_POINTS) -
         ref = refs.get(name)
         if ref is None:
             continue
-        with np.errstate(all="ignore"):
-            d = ref.derivatives(t, order)
-        bad = ~np.all(np.isfinite(d), axis=0)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            k = int(np.flatnonzero(~np.isfinite(d[:, i]))[0])
-            what = "the value" if k == 0 else f"derivative {k}"
-            key = f"reference.{name}" if name in scenario.reference else "reference (xi3 built from xi1 and xi2)"
-            raise _fail(scenario.source, key, f"{what} is not finite at t = {t[i]:.6g} s ({d[k, i]})",
-                        "use a reference that is smooth and finite on [0, duration]")
-        values[name] = d
+        key = f"reference.{name}" if name in scenario.reference else "reference (xi3 built from xi1 and xi2)"
+        values[name] = _check_finite(scenario, key, ref, order, t)
     if refs.xi2 is not None:
         return
     d1 = values["xi1"][2]

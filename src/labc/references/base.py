@@ -10,6 +10,7 @@ differentiate and lambdify.
 
 from __future__ import annotations
 
+import importlib
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable
@@ -20,6 +21,8 @@ import numpy as np
 import numpy.polynomial.polynomial as npoly
 import sympy
 from numpy.typing import ArrayLike
+
+from labc import limits
 
 from .expression import T, ExpressionError, check_real_expression, parse_expression
 
@@ -495,10 +498,16 @@ class ExpressionReference(Reference):
                     f"expression {str(expr)[:60]!r}: {type(expr).__name__} is not a scalar "
                     "expression; give a SymPy expression in t"
                 )
+            text = _text_of(expr)
+            nodes = limits.count_nodes(expr, limits.MAX_EXPRESSION_NODES)
+            if nodes > limits.MAX_EXPRESSION_NODES:
+                raise ExpressionError(
+                    f"expression {text[:60]!r}: has more than {limits.MAX_EXPRESSION_NODES} nodes "
+                    "(labc.limits.MAX_EXPRESSION_NODES, see docs/limits.md); simplify it"
+                )
             # Accept sympy.Symbol("t") made without real=True: same intent.
             loose = {s for s in expr.free_symbols if s.name == "t" and s != T}
             parsed = expr.subs({s: T for s in loose}) if loose else expr
-            text = str(expr)
             if parsed.has(sympy.Integral):
                 raise ExpressionError(
                     f"expression {text[:60]!r}: contains an unevaluated Integral; give a "
@@ -509,25 +518,51 @@ class ExpressionReference(Reference):
             raise TypeError(
                 f"ExpressionReference needs a str or sympy.Expr, got {type(expr).__name__}"
             )
-        symbolic = [parsed]
-        for _ in range(MAX_ORDER):
-            symbolic.append(sympy.diff(symbolic[-1], T))
-        if any(d.has(sympy.DiracDelta) for d in symbolic):
-            # e.g. abs(t) = sqrt(t**2): its derivatives are not functions.
-            raise ExpressionError(
-                f"expression {text[:60]!r}: is not {MAX_ORDER} times differentiable (its "
-                "derivatives contain DiracDelta, e.g. from sqrt(t**2)); use a smooth formula"
-            )
+        # SymPy's work on user text can take long on a short formula: it runs in a worker
+        # process with a time limit (labc.limits.DIFFERENTIATION_TIMEOUT). Sums of simple
+        # terms (most references) have small derivatives and are differentiated here.
+        if _is_simple(parsed):
+            symbolic = _symbolic_derivatives(parsed, text)
+        else:
+            try:
+                symbolic = limits.bounded_call(_symbolic_derivatives, (parsed, text),
+                                               limits.DIFFERENTIATION_TIMEOUT)
+            except limits.BoundedCallError as exc:
+                raise _sympy_failure(exc, f"expression {text[:60]!r}", "differentiating it",
+                                     "DIFFERENTIATION_TIMEOUT", "simplify the formula") from None
+        self._finish(expr, text, parsed, symbolic)
+
+    @classmethod
+    def _from_derivatives(cls, expr: sympy.Expr, symbolic: tuple[sympy.Expr, ...]) -> ExpressionReference:
+        """The reference of a checked SymPy expression whose derivatives are already known."""
+        ref = cls.__new__(cls)
+        ref._finish(expr, _text_of(expr), expr, symbolic)
+        return ref
+
+    def _finish(self, source: str | sympy.Expr, text: str, parsed: sympy.Expr,
+                symbolic: tuple[sympy.Expr, ...]) -> None:
+        """Lambdify the derivatives (bounded in size by the worker), try them, set the attributes."""
         # cse=True shares common subexpressions between terms (faster calls).
         # SciPy before NumPy so special functions (erf, Si, ...) that
         # admissible_xi3 integrals produce map to scipy.special.
-        functions = tuple(
-            sympy.lambdify(T, d, modules=["scipy", "numpy"], cse=True) for d in symbolic
-        )
+        try:
+            functions = tuple(
+                sympy.lambdify(T, d, modules=["scipy", "numpy"], cse=True) for d in symbolic
+            )
+        except (RecursionError, MemoryError):
+            raise ExpressionError(
+                f"expression {text[:60]!r}: its derivatives are too large to evaluate; simplify it"
+            ) from None
+        except Exception as exc:  # noqa: BLE001 - SymPy's printers raise many kinds
+            message = " ".join(str(exc).split())[:120]
+            raise ExpressionError(
+                f"expression {text[:60]!r}: cannot be turned into NumPy code "
+                f"({type(exc).__name__}: {message}); rewrite it with the allowed functions"
+            ) from None
         _smoke_test(functions, text)
         self._set("text", text)
         self._set("expr", parsed)
-        self._set("_source", expr)
+        self._set("_source", source)
         self._set("_symbolic", tuple(symbolic))
         self._set("_functions", functions)
 
@@ -548,6 +583,101 @@ class ExpressionReference(Reference):
 
     def __repr__(self) -> str:
         return f"ExpressionReference({self.text!r})"
+
+
+def _text_of(expr: sympy.Basic) -> str:
+    """``str(expr)``, or a placeholder when SymPy cannot print it (too deep)."""
+    try:
+        return str(expr)
+    except RecursionError:
+        return f"<{type(expr).__name__} too deep to print>"
+
+
+def _is_simple(expr: sympy.Expr) -> bool:
+    """True for a sum of at most 20 terms, each a number times t**k (integer k) times at most one
+    allowed function of a linear argument a*t + b (a and b numbers).
+
+    The 4th derivative of such a sum has a few terms per term, so SymPy computes it in
+    milliseconds: it needs no worker process.
+    """
+    terms = sympy.Add.make_args(expr)
+    if len(terms) > 20:
+        return False
+    for term in terms:
+        functions = 0
+        for factor in sympy.Mul.make_args(term):
+            if factor.is_Number or factor == T:
+                continue
+            if factor.is_Pow and factor.base == T and factor.exp.is_Integer:
+                continue
+            if isinstance(factor, sympy.Function) and len(factor.args) == 1 and factor.func in _SIMPLE_FUNCTIONS:
+                a, b = sympy.Wild("a", exclude=[T]), sympy.Wild("b", exclude=[T])
+                match = factor.args[0].match(a * T + b)
+                if match is None or not all(v.is_Number for v in match.values()):
+                    return False
+                functions += 1
+                continue
+            return False
+        if functions > 1:
+            return False
+    return True
+
+
+_SIMPLE_FUNCTIONS = (sympy.sin, sympy.cos, sympy.exp, sympy.sinh, sympy.cosh)
+
+
+def _symbolic_derivatives(parsed: sympy.Expr, text: str) -> tuple[sympy.Expr, ...]:
+    """The expression and its derivatives of order 1..4, each at most MAX_EXPRESSION_NODES nodes.
+
+    Runs in the worker of :func:`labc.limits.bounded_call`. A derivative predicted (from
+    the growth of the orders before it) to be more than twice the limit is refused before
+    SymPy computes it.
+    """
+    limit = limits.MAX_EXPRESSION_NODES
+    symbolic = [parsed]
+    sizes = [limits.count_nodes(parsed, limit)]
+    if sizes[0] > limit:
+        raise _too_large(text, 0)
+    for order in range(1, MAX_ORDER + 1):
+        if len(sizes) >= 2 and sizes[-2] > 0:
+            predicted = sizes[-1] * sizes[-1] / sizes[-2]
+            if predicted > 2 * limit:
+                raise _too_large(text, order, f"would have about {predicted:.2g} nodes (predicted from the "
+                                              f"{sizes[-1]} of order {order - 1}),")
+        symbolic.append(sympy.diff(symbolic[-1], T))
+        sizes.append(limits.count_nodes(symbolic[-1], limit))
+        if sizes[-1] > limit:
+            raise _too_large(text, order)
+    if any(d.has(sympy.DiracDelta) for d in symbolic):
+        # e.g. abs(t) = sqrt(t**2): its derivatives are not functions.
+        raise ExpressionError(
+            f"expression {text[:60]!r}: is not {MAX_ORDER} times differentiable (its "
+            "derivatives contain DiracDelta, e.g. from sqrt(t**2)); use a smooth formula"
+        )
+    return tuple(symbolic)
+
+
+def _too_large(text: str, order: int, size: str = "has") -> ExpressionError:
+    what = "it" if order == 0 else f"its derivative of order {order}"
+    return ExpressionError(
+        f"expression {text[:60]!r}: {what} {size} more than the limit of {limits.MAX_EXPRESSION_NODES} "
+        "nodes (labc.limits.MAX_EXPRESSION_NODES, see docs/limits.md); simplify the formula (fewer "
+        "nested calls or factors)"
+    )
+
+
+def _sympy_failure(exc: limits.BoundedCallError, what: str, doing: str, constant: str,
+                   fix: str) -> ExpressionError:
+    """One-line ExpressionError for SymPy work that ran out of time or memory, or failed."""
+    if exc.kind == "timeout":
+        problem = f"SymPy did not finish {doing} within {exc.detail} (labc.limits.{constant}, see docs/limits.md)"
+    elif exc.kind == "memory":
+        problem = f"SymPy ran out of memory {doing} ({exc.detail}; labc.limits.WORKER_MEMORY)"
+    elif exc.kind == "crashed":
+        problem = f"the worker {doing} stopped unexpectedly ({exc.detail})"
+    else:
+        problem = f"SymPy failed {doing} ({exc.detail})"
+    return ExpressionError(" ".join(f"{what}: {problem}; {fix}".split()))
 
 
 def _as_real(value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -707,22 +837,33 @@ def admissible_xi3(
     r2 = to_reference(xi2_ref)
     c0 = _check_number(xi3_0, "xi3_0")
     c1 = _check_number(xi3_dot_0, "xi3_dot_0")
-    integrand = r2.to_sympy() * sympy.diff(r1.to_sympy(), T, 2)
+    d2 = r1.symbolic_derivatives[2] if isinstance(r1, ExpressionReference) else sympy.diff(r1.to_sympy(), T, 2)
+    integrand = r2.to_sympy() * d2
     if integrand == 0:
         return ExpressionReference(_sym_number(c0) + _sym_number(c1) * T)
+    # SymPy's integrator can take hours (and gigabytes) on a short integrand such as
+    # (1+t)**100*sin(t): the work runs in a worker process with a time limit. Its
+    # modules are imported here once, not by every (forked) worker.
+    for module in ("heurisch", "manualintegrate", "risch"):
+        importlib.import_module(f"sympy.integrals.{module}")
     # First integrate in a symbol without assumptions: with real=True SymPy
     # tends to produce Abs(t) terms (e.g. asinh(Abs(t))/Abs(t), NaN at t = 0).
     # The real symbol is the fallback if that fails.
     # A failure to integrate at all is raised at once (retrying would only
     # double the time SymPy spends); an unusable closed form gets one retry.
     error: ExpressionError | None = None
-    for var in (sympy.Dummy("t"), T):
-        f = integrand.subs(T, var)
-        inner = _integrate_from_zero(f, var, "xi3'' = xi2*xi1'' =")
-        outer = _integrate_from_zero(inner, var, "xi3' - xi3'(0) =")
-        result = (_sym_number(c0) + _sym_number(c1) * var + outer).subs(var, T)
+    for real in (False, True):
         try:
-            xi3 = ExpressionReference(result)
+            candidate = limits.bounded_call(_admissible_candidate, (integrand, c0, c1, real),
+                                            limits.INTEGRATION_TIMEOUT)
+        except limits.BoundedCallError as exc:
+            raise _sympy_failure(exc, f"xi3'' = xi2*xi1'' = {_short(integrand)}", "integrating it twice",
+                                 "INTEGRATION_TIMEOUT",
+                                 "give [reference] xi3 explicitly, or simplify xi1 and xi2") from None
+        try:
+            if isinstance(candidate, ExpressionError):
+                raise candidate
+            xi3 = ExpressionReference._from_derivatives(*candidate)
         except ExpressionError as exc:
             error = ExpressionError(
                 f"the closed-form xi3 from SymPy is unusable ({exc}); give "
@@ -733,8 +874,30 @@ def admissible_xi3(
         if problem is None:
             return xi3
         error = ExpressionError(
-            f"the closed-form xi3 {_short(result)} from SymPy {problem}; give "
+            f"the closed-form xi3 {_short(xi3.expr)} from SymPy {problem}; give "
             "[reference] xi3 explicitly"
         )
     assert error is not None
     raise error
+
+
+def _admissible_candidate(
+    integrand: sympy.Expr, c0: float, c1: float, real: bool
+) -> tuple[sympy.Expr, tuple[sympy.Expr, ...]] | ExpressionError:
+    """xi3 = c0 + c1 t + the double integral from 0, and its derivatives (runs in the worker).
+
+    Integrates in a symbol without assumptions, or (``real``) in the real :data:`T`.
+    Returns the ExpressionError (not raised) when the closed form is unusable, so the
+    caller can try the other symbol; raises when SymPy cannot integrate at all.
+    """
+    var = T if real else sympy.Dummy("t")
+    f = integrand.subs(T, var)
+    inner = _integrate_from_zero(f, var, "xi3'' = xi2*xi1'' =")
+    outer = _integrate_from_zero(inner, var, "xi3' - xi3'(0) =")
+    result = (_sym_number(c0) + _sym_number(c1) * var + outer).subs(var, T)
+    text = _text_of(result)
+    try:
+        check_real_expression(result, text)
+        return result, _symbolic_derivatives(result, text)
+    except ExpressionError as exc:
+        return exc
