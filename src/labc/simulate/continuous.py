@@ -296,11 +296,13 @@ def run_continuous(
                 return record(Status.COMPLETED, None)
             if options.wall_time is not None and _time.monotonic() - started > options.wall_time:
                 stop_row(t_new, y_new)
+                advice = ("try looser rtol/atol or simulation.method = 'Radau'" if options.method in EXPLICIT else
+                          "try looser rtol/atol, smaller gains (a very fast closed loop needs tiny steps with any "
+                          "method) or a larger simulation.wall_time")
                 return record(Status.FAILED, Stop(
                     Status.FAILED, t_new, f"gave up after {options.wall_time:g} s of computing at t = {t_new:.4f} s "
                     f"({options.method}, rtol {options.rtol:g}): the closed loop is too stiff or too fast here; "
-                    "try looser rtol/atol or simulation.method = 'Radau'", detected_at=t_new,
-                    state=[float(v) for v in y_new]))
+                    f"{advice}", detected_at=t_new, state=[float(v) for v in y_new]))
     except KeyboardInterrupt:
         t_i = float(rows_t[-1][-1]) if rows_t else t0
         return record(Status.INTERRUPTED, Stop(Status.INTERRUPTED, t_i, f"interrupted by the user at t = {t_i:.4f} s; "
