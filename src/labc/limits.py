@@ -23,6 +23,7 @@ import gc
 import math
 import multiprocessing
 import os
+import pickle
 import re
 import reprlib
 import sys
@@ -674,7 +675,7 @@ def _outcome(func: Callable[..., Any], args: tuple[Any, ...]) -> tuple[str, Any]
         return "error", _one_line(f"{type(exc).__name__}: {exc}")
 
 
-def _serve(conn: Any, memory: int | None) -> None:
+def _serve(conn: Any, memory: int | None, parent: int) -> None:
     """Body of the worker process: quiet, memory-limited; runs jobs until told to stop."""
     global _IN_WORKER
     _IN_WORKER = True
@@ -682,6 +683,7 @@ def _serve(conn: Any, memory: int | None) -> None:
     import warnings
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends the worker
+    _die_with_parent(parent)
     warnings.simplefilter("ignore")
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
@@ -705,6 +707,24 @@ def _serve(conn: Any, memory: int | None) -> None:
         except Exception as exc:  # noqa: BLE001 - e.g. a result that does not pickle
             conn.send(("error", _one_line(f"{type(exc).__name__} while returning the result: {exc}")))
     conn.close()
+
+
+def _die_with_parent(parent: int) -> None:
+    """Linux: have the kernel kill this worker when its parent dies (even by SIGKILL), so a
+    parent killed mid-job leaves no process behind."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+        import signal
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - no prctl
+        return
+    if os.getppid() != parent:  # the parent died before the call above
+        os._exit(1)
 
 
 def _limit_memory(extra: int) -> None:
@@ -750,7 +770,7 @@ class _Worker:
         if self.process is None:
             parent, child = self.ctx.Pipe()
             memory = WORKER_MEMORY if sys.platform.startswith("linux") else None
-            process = self.ctx.Process(target=_serve, args=(child, memory), daemon=True)
+            process = self.ctx.Process(target=_serve, args=(child, memory, os.getpid()), daemon=True)
             # Objects that exist now are left alone by the worker's garbage collector: a
             # collection that visits them would copy every page of the forked heap.
             gc.freeze()
@@ -771,12 +791,19 @@ class _Worker:
         if not self.start():
             return None
         try:
-            self.conn.send((func, args))
+            try:
+                self.conn.send((func, args))
+            except (pickle.PicklingError, TypeError, AttributeError) as exc:
+                self.close(kill=True)
+                raise BoundedCallError("error", _one_line(f"{type(exc).__name__} while sending the job: {exc}")) \
+                    from None
             if not self.conn.poll(timeout):
                 self.close(kill=True)
                 raise BoundedCallError("timeout", f"{timeout:g} s")
             return self.conn.recv()
-        except (EOFError, OSError, BrokenPipeError):
+        except (EOFError, OSError):
+            if self.process is not None:
+                self.process.join(1.0)
             code = self.process.exitcode if self.process is not None else None
             self.close(kill=True)
             if code == -9:
