@@ -372,13 +372,14 @@ def check_toml_text(source: str, text: str) -> None:
 def check_data_depth(source: str, data: Any) -> None:
     """Refuse parsed TOML data nested deeper than :data:`MAX_TOML_DEPTH` (dotted keys ``a.b.c...``).
 
-    Walks the data with an explicit stack (no recursion).
+    Walks the data with an explicit stack (no recursion). The values of the top-level keys
+    are at level 0 (``[simulation]``), so a value counts the levels the text nests it.
 
     Raises
     ------
     ScenarioError
     """
-    stack: list[tuple[Any, int, str]] = [(data, 0, "")]
+    stack: list[tuple[Any, int, str]] = [(data, -1, "")]
     while stack:
         value, depth, key = stack.pop()
         if depth > MAX_TOML_DEPTH:
