@@ -163,6 +163,9 @@ REJECTED = [
     ("f'{t}'", "f-string"),
     ("-" * 990 + "t", "nested"),
     ("exp", "exp"),
+    ("0.0/0.0", "ZeroDivisionError"),  # SymPy raises it; found by tests/test_fuzz.py
+    ("atan((0)**-1)", "AccumBounds"),  # an interval, not a number
+    ("asin(2)*t", "not real"),
 ]
 
 

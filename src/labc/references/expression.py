@@ -362,7 +362,7 @@ def check_real_expression(expr: sympy.Expr, text: str) -> None:
 
     if not isinstance(expr, sympy.Expr):
         raise fail(f"result {type(expr).__name__} is not a scalar expression; write a formula in t")
-    if expr.has(sympy.zoo, sympy.nan, sympy.oo, -sympy.oo):
+    if expr.has(sympy.zoo, sympy.nan, sympy.oo, -sympy.oo) or expr.atoms(sympy.AccumBounds):
         raise fail(
             f"result {_shown(str(expr), 60)} is infinite or undefined (e.g. division by zero "
             "or log(0)); use a finite formula"
@@ -460,10 +460,18 @@ def parse_expression(text: str) -> sympy.Expr:
         raise builder.fail(f"cannot be parsed ({type(exc).__name__}); simplify the formula") from None
     try:
         expr = builder.build(tree.body)
+        check_real_expression(expr, stripped)
+        _check_combined_powers(expr, stripped)
+    except ExpressionError:
+        raise
     except RecursionError:
         raise builder.fail("the formula is nested too deeply; simplify it") from None
-    check_real_expression(expr, stripped)
-    _check_combined_powers(expr, stripped)
+    except Exception as exc:  # noqa: BLE001 - e.g. ZeroDivisionError from SymPy for 0.0/0.0
+        message = " ".join(str(exc).split())[:100]
+        raise builder.fail(
+            f"SymPy cannot build it ({type(exc).__name__}{': ' + message if message else ''}); "
+            "check divisions by zero and simplify the formula"
+        ) from None
     return expr
 
 
