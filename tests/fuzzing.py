@@ -173,6 +173,7 @@ HOSTILE_REFERENCES = ("exp(exp(exp(exp(exp(t)))))", "log(t)", "1/t", "sqrt(t-1)"
 OUT_OF_RANGE: tuple[tuple[str | None, str, Any, bool], ...] = (
     (None, "duration", 1e308, True), (None, "duration", 1e12, True), (None, "duration", 1e7, True),
     (None, "duration", 10**400, True), (None, "duration", -1.0, True), (None, "duration", 0, True),
+    (None, "duration", Raw("1" + "0" * 5000), True), ("gains", "k10", Raw("-" + "9" * 10000), True),
     (None, "duration", Raw("inf"), True), (None, "duration", Raw("nan"), True),
     ("initial", "xi", [1e150, 1e150, 1e150], True), ("initial", "xi_dot", [0.0, 1e7, 0.0], True),
     ("gains", "k10", 10**400, True), ("gains", "k10", 1e308, True), ("gains", "k31", 1e-300, True),

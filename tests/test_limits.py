@@ -70,6 +70,13 @@ def test_large_file_is_refused_before_reading(write_toml):
         labc.load_scenario(path)
 
 
+def test_integer_past_pythons_digit_limit(write_toml):
+    # tomllib raises ValueError (not TOMLDecodeError) for more than 4300 digits.
+    message = _refused(write_toml, _with("k10 = 1.0", "k10 = 1" + "0" * 5000), "a value cannot be read",
+                       "4300 digits")
+    assert len(message) < 300
+
+
 def test_huge_values_are_shortened_in_messages(write_toml):
     message = _refused(write_toml, _with('xi1 = "0.5*t**2 + 1"', "xi1 = [" + "[" * 40 + "]" * 40 + "]"),
                        "reference.xi1", "expected an expression")

@@ -347,7 +347,11 @@ def toml_depth(text: str, limit: int | None = None) -> tuple[int, int]:
                     s = pattern.match(text, j)
                     if s is not None:
                         i = s.end()
-                    else:  # unterminated: the TOML reader reports it; skip the line
+                    elif len(opener) == 3:
+                        # An unterminated multi-line string: the TOML reader reports it. Stop
+                        # here, or every later opener would scan to the end again.
+                        i = len(text)
+                    else:  # unterminated on its line: skip the line
                         end = text.find("\n", j)
                         i = len(text) if end < 0 else end + 1
                     break

@@ -678,6 +678,9 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: not valid TOML ({exc}); fix the syntax at that line") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits (Python's own limit)
+        reason = " ".join(str(exc).split())[:120]
+        raise ScenarioError(f"{source}: a value cannot be read ({reason}); write numbers such as 1.0 or 1e9") from None
     except RecursionError:  # pragma: no cover - check_toml_text refuses deep nesting first
         raise ScenarioError(f"{source}: nested too deeply to read; flatten the arrays and tables") from None
     limits.check_data_depth(source, data)
