@@ -186,6 +186,7 @@ OUT_OF_RANGE: tuple[tuple[str | None, str, Any, bool], ...] = (
     ("simulation", "wall_time", 1e300, True), ("simulation", "wall_time", -5.0, True),
     ("simulation", "max_rows", 0, True), ("simulation", "max_rows", 2.5, True),
     ("simulation", "max_rows", 10**30, True),
+    ("plan", "horizon", 1e-300, True),
     ("simulation", "output_step", 1e-7, False), ("simulation", "sample_time", 1e-7, False),
     ("simulation", "output_step", 1e-300, False),
 )

@@ -56,6 +56,14 @@ def test_deep_toml_is_refused_before_parsing(write_toml, nested):
     assert f"line {line}:" in message  # the line of x
 
 
+def test_toml_scan_is_linear():
+    # Unterminated triple quotes, each after an escaped one: once rescanned the file per line.
+    for text in ('\\"""\n' * 200_000, '"' * 1_000_000, "[" * 1_000_000, "# [[[[\n" * 100_000):
+        start = time.perf_counter()
+        limits.toml_depth(text, limits.MAX_TOML_DEPTH)
+        assert time.perf_counter() - start < 1.0
+
+
 def test_toml_nesting_within_the_limit_reaches_the_key_check(write_toml):
     _refused(write_toml, SMALL_TRACKING + "\nx = " + "[" * 50 + "]" * 50 + "\n", "simulation.x: unknown key")
 
@@ -116,6 +124,28 @@ def test_out_of_range_numbers_are_refused(write_toml, old, new, needles):
     message = _refused(write_toml, _with(old, new), *needles)
     assert "docs/limits.md" in message or "sample" in message or "integer" in message or "whole" in message \
         or "> 0" in message
+
+
+POSITIONING = """
+controller = "positioning"
+duration = 4.0
+[initial]
+xi = [1.0, 0.0, 1e-3]
+[gains]
+k10 = 0.15
+k11 = 0.15
+k20 = 0.45
+k21 = 0.45
+k30 = 0.95
+k31 = 0.95
+"""
+
+
+@pytest.mark.parametrize("table", ["[plan]\nhorizon = 1e-300\n",
+                                   "[study]\nxi_low = [0, 0, 0]\nxi_high = [1, 1, 1]\nplan_horizon = 1e-300\n"])
+def test_tiny_plan_horizon_is_refused(write_toml, table):
+    # 1e-300 s divided by zero in the planner (an internal error).
+    _refused(write_toml, POSITIONING + table, "horizon: 1e-300 is below the limit of 0.001", "PLAN_HORIZON_RANGE")
 
 
 def test_study_step_making_too_many_steps_is_refused(write_toml):

@@ -47,6 +47,7 @@ __all__ = [
     "USE_WORKER",
     "MAX_DURATION",
     "MAX_STATE",
+    "PLAN_HORIZON_RANGE",
     "GAIN_RANGE",
     "RTOL_RANGE",
     "ATOL_RANGE",
@@ -136,6 +137,11 @@ USE_WORKER = True
 #: (``duration = 1e308``) or allocate beyond any memory (``1e12`` asks for 728 TiB).
 MAX_DURATION = 1e6
 
+#: Range of ``plan.horizon`` and ``study.plan_horizon``, seconds (and at most the duration).
+#: The planned references have terms in 1/T**5: shorter horizons overflow them (1e-300 s
+#: divided by zero).
+PLAN_HORIZON_RANGE = (1e-3, 1e6)
+
 #: Largest magnitude of initial states, numeric references, ``reference.xi3_initial`` and
 #: ``plan.excursion``. The closed loop multiplies states (xi2 u1, e1 e2); values of 1e150
 #: overflow float64 within one step.
@@ -208,7 +214,8 @@ RANGES: dict[str, tuple[str, bool]] = {
     "reference.xi3": ("MAX_STATE", True),
     "reference.xi3_initial": ("MAX_STATE", True),
     "plan.excursion": ("MAX_STATE", True),
-    "plan.horizon": ("MAX_DURATION", False),
+    "plan.horizon": ("PLAN_HORIZON_RANGE", False),
+    "study.plan_horizon": ("PLAN_HORIZON_RANGE", False),
     "plan.epsilon": ("MAX_EPSILON", False),
     "law.epsilon": ("MAX_EPSILON", False),
     "gains.*": ("GAIN_RANGE", False),
@@ -234,6 +241,7 @@ REASONS: dict[str, str] = {
     "RTOL_RANGE": "double precision cannot honour a smaller rtol",
     "ATOL_RANGE": "a smaller atol makes the steps shrink without end near zero",
     "DIVERGENCE_BOUND_RANGE": "past 1e100 products of states overflow first",
+    "PLAN_HORIZON_RANGE": "the planned references grow like 1/horizon**5",
 }
 
 _DOCS = "docs/limits.md"

@@ -495,11 +495,15 @@ def _check_run_length(source: str, duration: float, sim: SimulationSettings, stu
     if sim.max_step is not None:
         limits.check_run_length(source, "simulation.max_step", duration, sim.max_step, limits.MAX_INTEGRATOR_STEPS,
                                 "MAX_INTEGRATOR_STEPS", "integrator steps")
-    step = study.get("step") if isinstance(study, dict) else None
+    study = study if isinstance(study, dict) else {}
+    step = study.get("step")
     if isinstance(step, (int, float)) and not isinstance(step, bool):
         step = _number(source, "study.step", step, positive=True)
         limits.check_run_length(source, "study.step", duration, step, limits.MAX_STUDY_STEPS, "MAX_STUDY_STEPS",
                                 "RK4 steps")
+    horizon = study.get("plan_horizon")  # the rest of [study] is checked by labc study
+    if isinstance(horizon, (int, float)) and not isinstance(horizon, bool):
+        _number(source, "study.plan_horizon", horizon, positive=True)
 
 
 def _validate_simulation(source: str, table: Any) -> SimulationSettings:
