@@ -149,7 +149,8 @@ def test_tiny_plan_horizon_is_refused(write_toml, table):
 
 
 def test_study_step_making_too_many_steps_is_refused(write_toml):
-    text = _with("duration = 4.0", "duration = 1e5") + "\n[study]\nxi_low = [0, 0, 0]\nxi_high = [1, 1, 1]\nstep = 1e-3\n"
+    study = "\n[study]\nxi_low = [0, 0, 0]\nxi_high = [1, 1, 1]\nstep = 1e-3\n"
+    text = _with("duration = 4.0", "duration = 1e5") + study
     _refused(write_toml, text, "study.step: 0.001 s makes 1e+08 RK4 steps", "MAX_STUDY_STEPS")
 
 

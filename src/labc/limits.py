@@ -631,10 +631,10 @@ def check_rows(source: str, duration: float, sample_time: float | None, output_s
         return
     what = "samples" if sample_time is not None else "output rows"
     step = sample_time if sample_time is not None else (output_step or 0.01)
+    name = "sample_time" if sample_time is not None else "output_step"
     raise ScenarioError(f"{source}: {key}: the run would hold {rows:.3g} {what} (duration {duration:g} s / {step:g} s),"
                         f" about {_bytes(rows * ROW_BYTES)} of memory, more than simulation.max_rows = {limit:,}; use "
-                        f"a larger {key.split(' ')[0].split('.')[1]} or a shorter duration, or raise simulation.max_rows "
-                        "(labc run --max-rows)")
+                        f"a larger {name} or a shorter duration, or raise simulation.max_rows (labc run --max-rows)")
 
 
 def _bytes(n: float) -> str:

@@ -490,7 +490,8 @@ def _check_run_length(source: str, duration: float, sim: SimulationSettings, stu
     """Steps and samples that the duration and the step keys imply (``docs/limits.md``)."""
     if sim.sample_time is not None and sim.sample_time > duration:
         raise _fail(source, "simulation.sample_time",
-                    f"{sim.sample_time:g} s is longer than the duration ({duration:g} s): the run would have one sample",
+                    f"{sim.sample_time:g} s is longer than the duration ({duration:g} s): the run would have one "
+                    "sample",
                     "use a sample time shorter than the duration")
     if sim.max_step is not None:
         limits.check_run_length(source, "simulation.max_step", duration, sim.max_step, limits.MAX_INTEGRATOR_STEPS,
