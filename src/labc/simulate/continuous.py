@@ -300,7 +300,8 @@ def run_continuous(
                 stop_row(t_new, y_new)
                 advice = ("try simulation.method = 'Radau' or 'LSODA' (stiff), looser rtol/atol, or a larger "
                           "simulation.wall_time" if options.method in EXPLICIT else
-                          "try looser rtol/atol, smaller gains, or a larger simulation.wall_time")
+                          "try looser rtol/atol, smaller gains (a very fast closed loop needs tiny steps with any "
+                          "method) or a larger simulation.wall_time")
                 return record(Status.FAILED, Stop(
                     Status.FAILED, t_new, f"gave up after {options.wall_time:g} s of computing at t = {t_new:.4f} s "
                     f"({options.method}, rtol {options.rtol:g}, {solver.nfev} evaluations): the closed loop is too "
