@@ -249,6 +249,7 @@ def _print_prediction(sc, pred) -> None:
     zeros = pred.zeros
     n = len(zeros)
     counts = {v: sum(1 for z in zeros if z.verdict == v) for v in ("singular", "removable", "undetermined")}
+    counts["not judged"] = sum(1 for z in zeros if z.verdict is None)
     summary = ", ".join(f"{c} {v}" for v, c in counts.items() if c)
     click.echo(f"D = xi1'' on [0, {sc.duration:g}] s: "
                + (f"{n} zero{'s' if n > 1 else ''} ({summary}), first at t = {zeros[0].time:.6f} s" if n
@@ -258,7 +259,7 @@ def _print_prediction(sc, pred) -> None:
         where = f"t = {z.time:.6f} s" if z.kind != "interval" else f"t = {z.time:.4f} .. {z.end:.4f} s"
         n_text = "n/a" if z.numerator is None else f"{z.numerator:.3e}"
         err = "" if z.numerator_noise is None else f" (error {z.numerator_noise:.1e})"
-        click.echo(f"  {where}  {z.kind:9s} N = {n_text:>10s}{err}   {z.verdict}")
+        click.echo(f"  {where}  {z.kind:9s} N = {n_text:>10s}{err}   {z.verdict or 'not judged'}")
     if n > 12:
         click.echo(f"  ... {n - 12} more (labc analyze --json lists all)")
     stop = pred.stop

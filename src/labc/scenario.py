@@ -39,6 +39,8 @@ TOP_KEYS = (
     "name", "description", "task", "controller", "plant", "duration", "initial", "gains", "reference", "plan", "law",
     "limits", "simulation", "study",
 )  # fmt: skip
+#: Default bound on the computing time of one continuous run, seconds (``simulation.wall_time``).
+DEFAULT_WALL_TIME = 900.0
 #: Points of the check of the references on the horizon (finite, xi2_ref defined).
 REFERENCE_CHECK_POINTS = 20001
 PLAN_KEYS = ("horizon", "excursion", "epsilon")
@@ -92,7 +94,8 @@ class SimulationSettings:
     divergence_bound : float
         States and inputs past this magnitude end a run as ``diverged``.
     wall_time : float or None
-        The continuous simulator gives up (status ``failed``) after this many seconds.
+        The continuous simulator gives up (status ``failed``) after this many seconds of
+        computing (default :data:`DEFAULT_WALL_TIME`, 900 s).
     max_rows : int or None
         Most rows (continuous) or samples (sampled) a run may hold; None:
         :data:`labc.limits.DEFAULT_MAX_ROWS`. Checked by :meth:`Scenario.check_run_size`.

@@ -186,6 +186,18 @@ def _predicted_errors(scenario: Scenario, times: np.ndarray) -> tuple[np.ndarray
     return e3[0], e3[1]
 
 
+#: Zeros judged in one go; past this many, the N prediction stops after the first singular zero.
+JUDGED_AT_ONCE = 100
+
+
+def _batches(count: int, bounded: bool) -> list[tuple[int, int]]:
+    """Index ranges of the zeros judged together: all at once when few (or when nothing stops a run)."""
+    if count <= JUDGED_AT_ONCE or bounded:
+        return [(0, count)] if count else []
+    edges = list(range(0, count, JUDGED_AT_ONCE)) + [count]
+    return list(zip(edges[:-1], edges[1:]))
+
+
 def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
     """Predict every zero of D and its verdict for a scenario, without simulating.
 
@@ -213,9 +225,13 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
     D = trajectory.value(t)
     notes: list[str] = []
     judged: list[Zero] = []
-    if zeros:
+    bounded = bool(controller.singularity.bounded)
+    structural = controller.structurally_removable(refs)
+    unjudged = 0
+    for first, last in _batches(len(zeros), bounded):
+        batch = zeros[first:last]
         # N at every zero (intervals: at their ends and middle) from the predicted e3.
-        probes = sorted({p for z in zeros for p in ((z.time,) if z.kind != "interval"
+        probes = sorted({p for z in batch for p in ((z.time,) if z.kind != "interval"
                                                      else (z.time, 0.5 * (z.time + z.end), z.end))})
         probes_arr = np.array(probes)
         e3, e3d = _predicted_errors(scenario, probes_arr)
@@ -225,12 +241,18 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
         state[:, 2], state[:, 5] = r3[0] - e3, r3[1] - e3d
         err = controller.numerator_error(probes_arr, state, {"xi3": r3}, rtol, atol)
         at = {p: i for i, p in enumerate(probes)}
-        structural = controller.structurally_removable(refs)
-        for z in zeros:
+        for z in batch:
             keys = (z.time,) if z.kind != "interval" else (z.time, 0.5 * (z.time + z.end), z.end)
             i = max((at[k] for k in keys), key=lambda j: abs(N[j]) if np.isfinite(N[j]) else np.inf)
             n = float(N[i]) if np.isfinite(N[i]) else None
             judged.append(z.judged(n, float(err[i]), structural))
+        if last < len(zeros) and first_stop(judged, bounded) is not None:
+            unjudged = len(zeros) - last  # the loop ends at its first singular zero: the rest is not judged
+            judged += zeros[last:]
+            break
+    if unjudged:
+        notes.append(f"{unjudged} later zeros of D are not judged: the closed loop ends at the first singular one, "
+                     f"and predicting N past it for {len(zeros)} zeros would cost more than it tells")
     bounded = bool(controller.singularity.bounded)
     if scenario.law.sacrificed == "planned":
         notes.append("planned references start at the initial state: the errors stay zero, N = xi2_ref D, and "
@@ -260,12 +282,15 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
         notes.append("rest-to-rest positioning without a plan (xi1'(0) = 0, xi1(0) != 0): D = xi1'' must change "
                      "sign before xi1 comes to rest, for any gains (docs/singularity.md)")
     i_min = int(np.argmin(np.abs(D)))
+    min_abs_D, min_time = float(abs(D[i_min])), float(t[i_min])
+    if zeros:  # D is zero somewhere: the grid's smallest sample would understate that
+        min_abs_D, min_time = 0.0, float(zeros[0].time)
     at_start = bool(not bounded and D[0] == 0.0 and judged and judged[0].time == 0.0)
     if at_start:
         notes.append("D = 0 at t = 0: the paper's xi2_ez = N/D has no value to start from, so a run stops at once")
     return Prediction(
         scenario=scenario.name, task=scenario.task, law=scenario.law.sacrificed, duration=T, zeros=judged,
-        bounded=bounded, min_abs_D=float(abs(D[i_min])), min_abs_D_time=float(t[i_min]),
+        bounded=bounded, min_abs_D=min_abs_D, min_abs_D_time=min_time,
         poles={f"e{i}": [complex(z) for z in g.poles(i)] for i in (1, 2, 3)},
         ordering_holds=pole_ordering_holds(g), rest_to_rest=rest_to_rest(scenario), rtol=rtol, atol=atol,
         notes=notes, stops_at_start=at_start,
