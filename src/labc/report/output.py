@@ -84,7 +84,12 @@ class OutputFolder:
 
     # -- lifecycle ---------------------------------------------------------------------
     def __enter__(self) -> "OutputFolder":
-        self._created = not self.path.exists()
+        # The folders this command makes (the output folder and any missing parents), innermost first.
+        self._created = []
+        probe = self.path.absolute()
+        while not probe.exists() and probe != probe.parent:
+            self._created.append(probe)
+            probe = probe.parent
         try:
             if self.path.is_symlink():
                 raise ScenarioError(f"{self.option}: is a symbolic link; give a real folder")
@@ -110,11 +115,12 @@ class OutputFolder:
             pass
         finally:
             self._release_lock()
-            if getattr(self, "_created", False) and not self.written:
-                try:  # a folder this command made and then wrote nothing into (interrupted, failed) goes
-                    self.path.rmdir()
-                except OSError:
-                    pass
+            if not self.written:
+                for folder in getattr(self, "_created", []):  # folders this command made and left empty go
+                    try:
+                        folder.rmdir()
+                    except OSError:
+                        break
 
     def _acquire_lock(self) -> None:
         lock = self.path / LOCK_FILE
