@@ -63,3 +63,24 @@ def test_the_sampled_engine_honours_output_step_or_refuses_it(tmp_path, capsys):
     assert main(["run", "paper-positioning-sampled", "--output-step", "0.25", "--out", str(tmp_path / "o")]) == 2
     assert "simulation.output_step: 0.25 is not a whole multiple of simulation.sample_time = 0.1" in \
         capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, key, hint", [
+    ("[gains]\nk1O = 1.0", "gains.k1O", "did you mean 'k10'?"),
+    ('[simulation]\nmethod = "dop853"', "simulation.method", "did you mean 'DOP853'?"),
+    ('task = "positionning"', "task", "did you mean 'positioning'?"),
+])
+def test_a_typo_gets_a_suggestion(write_toml, text, key, hint):
+    body = ('name = "t"\ntask = "positioning"\nduration = 5.0\n[initial]\nxi = [1.0, 0.0, 0.0]\n'
+            '[gains]\nk10 = 1.0\nk11 = 2.0\nk20 = 4.0\nk21 = 4.0\nk30 = 9.0\nk31 = 6.0\n')
+    if text.startswith("[gains]"):
+        body = body.replace("k10 = 1.0\n", "") + "k1O = 1.0\n"
+    elif text.startswith("[simulation]"):
+        body += text + "\n"
+    else:
+        body = body.replace('task = "positioning"', text)
+    with pytest.raises(labc.ScenarioError) as info:
+        labc.load_scenario(write_toml(body))
+    assert f"{key}: " in str(info.value) and hint in str(info.value)
+    with pytest.raises(labc.ScenarioError, match="did you mean 'paper-tracking'"):
+        labc.load_scenario("paper-traking")

@@ -210,8 +210,12 @@ def design(poles: str | None, wn: float | None, zeta: float | None, gain_pair: s
                 raise click.UsageError("--wn and --zeta go together")
             k0, k1 = gd.gains_from_frequency(wn, zeta)
             click.echo(f"k0 = {k0:.12g}\nk1 = {k1:.12g}")
+    except ScenarioError:
+        raise
     except ValueError as exc:
-        raise click.BadParameter(str(exc)) from None
+        option = ("--poles" if poles is not None else "--gains" if gain_pair is not None
+                  else "--wn/--zeta" if wn is not None or zeta is not None else "--search")
+        raise click.BadParameter(str(exc), param_hint=option) from None
 
 
 def _pair(text: str, option: str, kind: type) -> tuple:

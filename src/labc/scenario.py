@@ -270,9 +270,9 @@ def _triple(source: str, key: str, value: Any) -> tuple[float, float, float]:
 
 
 def _choice(source: str, key: str, value: Any, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
+    if not isinstance(value, str) or value not in allowed:
         raise _fail(source, key, f"{limits.shown(value)} is not allowed",
-                    "use one of " + ", ".join(repr(a) for a in allowed))
+                    _did_you_mean(value, allowed) + "use one of " + ", ".join(repr(a) for a in allowed))
     return value
 
 
@@ -282,8 +282,23 @@ def _table(source: str, key: str, value: Any, allowed: tuple[str, ...]) -> dict[
     for k in value:
         if k not in allowed:
             name = limits.shown(k)[1:-1]
-            raise _fail(source, f"{key}.{name}" if key else name, "unknown key", "allowed keys: " + ", ".join(allowed))
+            raise _fail(source, f"{key}.{name}" if key else name, "unknown key",
+                        _did_you_mean(k, allowed) + "allowed keys: " + ", ".join(allowed))
     return value
+
+
+def _did_you_mean(word: Any, choices: tuple[str, ...] | list[str]) -> str:
+    """'did you mean 'k10'? ' for a near miss (a typo), else nothing."""
+    import difflib
+
+    if not isinstance(word, str) or len(word) > 100:
+        return ""
+    def plain(text: str) -> str:  # letters that look like digits (k1O for k10), and case
+        return text.lower().translate(str.maketrans({"o": "0", "l": "1", "i": "1"}))
+
+    same = [c for c in choices if plain(c) == plain(word)]
+    close = same or difflib.get_close_matches(word, list(choices), n=1, cutoff=0.75)
+    return f"did you mean {close[0]!r}? " if close else ""
 
 
 def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario:
@@ -690,7 +705,9 @@ def load_scenario(path: str | Path) -> Scenario:
             raise ScenarioError(f"{path_str}: is a folder, not a scenario file; give the path of a .toml file")
         if not p.is_file():
             names = ", ".join(sorted(shipped))
-            raise ScenarioError(f"{path_str}: no such file; give a TOML scenario file or a shipped name ({names})")
+            hint = _did_you_mean(path_str, list(shipped))
+            raise ScenarioError(f"{path_str}: no such file; {hint}give a TOML scenario file or a shipped name "
+                                f"({names})")
         try:
             limits.check_file_size(path_str, p.stat().st_size)  # before reading it
             text = p.read_text(encoding="utf-8")
