@@ -15,8 +15,8 @@ import time
 import numpy as np
 
 import labc
-from labc.analysis.study import sample_initial_states, study_settings, variant_loop
-from labc.simulate.batch import simulate_batch
+from labc.analysis.study import batch_options, sample_initial_states, study_settings, variant_loop
+from labc.simulate.batch import run_batch
 
 
 def main() -> None:
@@ -48,10 +48,10 @@ def main() -> None:
     for size in (args.samples, args.batch):
         loop = variant_loop(sc, settings, "planned", states[:size])
         t0 = time.perf_counter()
-        metrics = simulate_batch(loop, states[:size], duration, step=settings.step, against_origin=True)
+        record = run_batch(loop, states[:size], (0.0, duration), batch_options(sc, settings))
         timings[size] = (time.perf_counter() - t0) / size
         if size == args.samples:
-            diff = float(np.max(np.abs(metrics.final_state - np.array(singles))))
+            diff = float(np.max(np.abs(record.final_state - np.array(singles))))
 
     print(f"planned positioning, {duration:g} s horizon, plan {horizon:g} s")
     print(f"adaptive DOP853, one run at a time : {t_single * 1e3:9.2f} ms per run ({args.samples} runs)")

@@ -59,7 +59,7 @@ class TruncatedPolynomial(Reference):
         Time unit of the polynomial variable, s = t / scale (default 1: a polynomial in t).
     """
 
-    __slots__ = ("coefficients", "horizon", "scale", "_ders")
+    __slots__ = ("coefficients", "horizon", "scale", "_ders", "_lists")
 
     def __init__(self, coefficients: ArrayLike, horizon: float, scale: float = 1.0) -> None:
         coeffs = np.array(coefficients, dtype=np.float64)
@@ -79,6 +79,7 @@ class TruncatedPolynomial(Reference):
             ders.append(c[..., 1:] * np.arange(1, c.shape[-1]) if c.shape[-1] > 1 else np.zeros_like(c))
         # d^k/dt^k = scale^-k d^k/ds^k
         self._set("_ders", tuple(d / float(scale) ** k for k, d in enumerate(ders)))
+        self._set("_lists", tuple(d.tolist() for d in self._ders) if coeffs.ndim == 1 else ())
 
     @property
     def batch_shape(self) -> tuple[int, ...]:
@@ -108,6 +109,18 @@ class TruncatedPolynomial(Reference):
         return out
 
     def _fill(self, t: np.ndarray, order: int, out: np.ndarray, absolute: bool = False) -> None:
+        if t.ndim == 0 and self.coefficients.ndim == 1:  # one time, one polynomial: plain floats are faster
+            tt = float(t)
+            if not tt < self.horizon:
+                out[...] = 0.0
+                return
+            sv = abs(tt / self.scale) if absolute else tt / self.scale
+            for k in range(order + 1):
+                acc = 0.0
+                for c in reversed(self._lists[k]):
+                    acc = acc * sv + (abs(c) if absolute else c)
+                out[k] = acc
+            return
         inside = t < self.horizon
         s = np.abs(t / self.scale) if absolute else t / self.scale
         tail = (1,) * t.ndim  # batch axes first, then the axes of t
