@@ -27,7 +27,7 @@ from labc.analysis.crossings import Zero, approach_window, may_stop_run, stops_r
 from labc.analysis.metrics import TOLERANCE, RunSummary
 from labc.outcome import Status
 from labc.simulate.loop import ClosedLoop
-from labc.simulate.record import DIVERGENCE_BOUND, judge, rounding
+from labc.simulate.record import DIVERGENCE_BOUND, first_bad, judge, rounding, runaway
 
 #: Default RK4 step of the batch engine, seconds.
 DEFAULT_BATCH_STEP = 0.01
@@ -161,16 +161,14 @@ def run_batch(
             return loop.evaluate(t, states)
 
     def diverged(t: float, states: np.ndarray, u: np.ndarray, history: tuple | None = None) -> None:
-        bad = alive & (~np.all(np.isfinite(states), axis=1) | np.any(np.abs(states) > bound, axis=1)
-                       | ~np.all(np.isfinite(u), axis=1) | np.any(np.abs(u) > bound, axis=1))
+        bad = alive & (runaway(states, bound).any(axis=1) | runaway(u, bound).any(axis=1))
+        names = (*plant.state_names, *plant.input_names)
         for i in np.flatnonzero(bad):
             if history is not None and predicted is not None and _stopped_by_zero_ahead(
                     loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options):
                 continue  # the run away is the approach to a zero of the denominator
-            names = (*plant.state_names, *plant.input_names)
-            values = np.concatenate([states[i], u[i]])
-            j = int(np.flatnonzero(~np.isfinite(values) | (np.abs(values) > bound))[0])
-            status[i], stop_time[i], quantity[i] = Status.DIVERGED.value, t, names[j]
+            status[i], stop_time[i] = Status.DIVERGED.value, t
+            quantity[i] = first_bad(names, np.concatenate([states[i], u[i]]), bound)[0]
         alive[bad] = False
 
     step = evaluate(t0, x)

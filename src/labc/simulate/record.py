@@ -48,10 +48,17 @@ class RunRecord:
     summary_signals: dict[str, np.ndarray] | None = None
 
 
+def runaway(values: np.ndarray, bound: float) -> np.ndarray:
+    """Where values are non-finite or past ``bound`` in magnitude: the one divergence rule of every engine."""
+    values = np.asarray(values, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return ~np.isfinite(values) | (np.abs(values) > bound)
+
+
 def first_bad(names: tuple[str, ...], values: np.ndarray, bound: float) -> tuple[str, float] | None:
     """The first named component that is non-finite or past ``bound`` in magnitude (None if none)."""
     values = np.asarray(values, dtype=float).reshape(-1)
-    bad = ~np.isfinite(values) | (np.abs(values) > bound)
+    bad = runaway(values, bound)
     if not bad.any():
         return None
     i = int(np.flatnonzero(bad)[0])
@@ -182,5 +189,5 @@ def rounding(values: np.ndarray) -> np.ndarray:
     return 100.0 * EPS * np.abs(np.asarray(values, dtype=float))
 
 
-__all__ = ["DIVERGENCE_BOUND", "RunRecord", "divergence_stop", "first_bad", "judge", "judge_ahead", "sample_zeros",
+__all__ = ["DIVERGENCE_BOUND", "RunRecord", "divergence_stop", "first_bad", "runaway", "judge", "judge_ahead", "sample_zeros",
            "singular_stop", "stops_run", "verdict"]
