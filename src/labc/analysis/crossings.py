@@ -40,7 +40,7 @@ questions the same way for everyone who asks them:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -385,31 +385,3 @@ class DenominatorTrajectory:
             return float(self.noise(np.array([s]))[0])
 
         return find_zeros(t, values, noise, scalar, scalar_noise, vector_func=self.value)
-
-
-@dataclass
-class CrossingReport:
-    """The zeros of a run or a prediction, judged, with the law's consequence.
-
-    Attributes
-    ----------
-    zeros : list of Zero
-        Every zero on the horizon, judged.
-    bounded : bool
-        Whether the law keeps the ratio bounded (then no zero stops a run).
-    """
-
-    zeros: list[Zero] = field(default_factory=list)
-    bounded: bool = False
-
-    @property
-    def stop(self) -> Zero | None:
-        """The first zero a run cannot pass."""
-        return first_stop(self.zeros, self.bounded)
-
-    def counts(self) -> dict[str, int]:
-        """Number of zeros and of each verdict."""
-        out = {"zeros": len(self.zeros)}
-        for v in VERDICTS:
-            out[v] = sum(1 for z in self.zeros if z.verdict == v)
-        return out
