@@ -22,9 +22,9 @@ import numpy as np
 from labc import limits
 from labc.controllers import CONTROLLERS, GAIN_NAMES, PAPER_LAW, SACRIFICED_RULES, Controller, Gains, LawOptions
 from labc.errors import ScenarioError
-from labc.plants import PLANTS, Plant
-from labc.references import ExpressionError, References, admissible_xi3, to_reference
-from labc.references.planner import RestToRestPlan, plan_rest_to_rest
+from labc.plants import PLANTS, ChainedForm, Plant
+from labc.references import ExpressionError, References, to_reference
+from labc.references.planner import RestToRestPlan
 from labc.outcome import DIVERGENCE_BOUND
 
 #: Tasks a scenario can give.
@@ -236,7 +236,8 @@ class Scenario:
     def _plan(self) -> RestToRestPlan | None:
         if self.plan is None:
             return None
-        return plan_rest_to_rest(self.xi0, self.xi_dot0, self.plan["horizon"], self.plan.get("excursion"))
+        # The references are those of the chained outputs: the chained form's flatness maps plan them.
+        return ChainedForm.plan_rest_to_rest(self.xi0, self.xi_dot0, self.plan["horizon"], self.plan.get("excursion"))
 
 
 def _fail(source: str, key: str, problem: str, fix: str) -> ScenarioError:
@@ -594,7 +595,7 @@ def _build_references(scenario: Scenario) -> References:
         _check_finite(scenario, "reference.xi2", xi2, 2, t)
         c0, c1 = ref.get("xi3_initial", [0.0, 0.0])
         try:
-            xi3 = admissible_xi3(xi1, xi2, c0, c1)
+            xi3 = ChainedForm.admissible_xi3(xi1, xi2, c0, c1)
         except ExpressionError as exc:
             message = str(exc).replace("[reference] xi3", "reference.xi3")
             raise ScenarioError(f"{scenario.source}: reference (xi3 built from xi1 and xi2): {message}") from None

@@ -21,7 +21,7 @@ from labc.controllers import LabcController, LawOptions
 from labc.errors import ScenarioError
 from labc.outcome import Status
 from labc.references import References
-from labc.references.planner import plan_rest_to_rest
+from labc.plants import ChainedForm
 from labc.scenario import Scenario
 from labc.simulate.batch import BatchOptions, BatchRecord, run_batch
 from labc.simulate.loop import ClosedLoop
@@ -106,7 +106,7 @@ def variant_loop(scenario: Scenario, settings: StudySettings, variant: str, stat
     if variant == "damped":
         law = LawOptions("damped", settings.damped_epsilon, **limits)
         return ClosedLoop(plant, LabcController(scenario.gains, law), scenario.references(), scenario.task)
-    plan = plan_rest_to_rest(states[:, :3], states[:, 3:], settings.plan_horizon)
+    plan = ChainedForm.plan_rest_to_rest(states[:, :3], states[:, 3:], settings.plan_horizon)
     refs = References(xi1=plan.xi1, xi2=plan.xi2, xi3=plan.xi3, admissible=True, starts_on_state=True)
     return ClosedLoop(plant, LabcController(scenario.gains, LawOptions("planned", plan.epsilon, **limits)), refs,
                       scenario.task)
