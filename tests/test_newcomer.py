@@ -84,3 +84,17 @@ def test_a_typo_gets_a_suggestion(write_toml, text, key, hint):
     assert f"{key}: " in str(info.value) and hint in str(info.value)
     with pytest.raises(labc.ScenarioError, match="did you mean 'paper-tracking'"):
         labc.load_scenario("paper-traking")
+
+
+def test_short_commands_do_not_load_the_numerical_stack():
+    """`labc --help`, `labc show`, `labc scenarios` import neither NumPy, SciPy, SymPy nor Matplotlib."""
+    import subprocess
+    import sys
+
+    probe = ("import sys; from labc.cli import main; code = main({args!r}); "
+             "print(sorted(m for m in ('numpy', 'scipy', 'sympy', 'matplotlib') if m in sys.modules))")
+    for args in (["--help"], ["show", "paper-tracking"], ["scenarios"]):
+        out = subprocess.run([sys.executable, "-c", probe.format(args=args)], capture_output=True, text=True,
+                             timeout=60)
+        assert out.returncode == 0, out.stderr
+        assert out.stdout.strip().splitlines()[-1] == "[]", (args, out.stdout[-200:])

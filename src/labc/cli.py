@@ -362,20 +362,19 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
 @cli.command(name="scenarios")
 def list_scenarios() -> None:
     """List the scenarios shipped with labc (usable by name wherever a file is asked)."""
-    import labc
+    from labc.shipped import shipped_description, shipped_scenarios
 
-    for name in sorted(labc.shipped_scenarios()):
-        sc = labc.load_scenario(name)
-        click.echo(f"{name:28s} {sc.description}")
+    for name in sorted(shipped_scenarios()):
+        click.echo(f"{name:28s} {shipped_description(name)}")
 
 
 @cli.command()
 @click.argument("name")
 def show(name: str) -> None:
     """Print the TOML text of the shipped scenario NAME (a commented starting point)."""
-    import labc
+    from labc.shipped import shipped_scenarios
 
-    shipped = labc.shipped_scenarios()
+    shipped = shipped_scenarios()
     if name not in shipped:
         raise ScenarioError(f"{name}: no shipped scenario of that name; use one of {', '.join(sorted(shipped))}")
     click.echo(shipped[name].read_text(encoding="utf-8"), nl=False)

@@ -13,7 +13,6 @@ import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +24,7 @@ from labc.errors import ScenarioError
 from labc.plants import PLANTS, ChainedForm, Plant
 from labc.references import ExpressionError, References, to_reference
 from labc.references.planner import RestToRestPlan
+from labc.shipped import shipped_scenarios
 from labc.outcome import DIVERGENCE_BOUND
 
 #: Tasks a scenario can give.
@@ -727,9 +727,3 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{source}: nested too deeply to read; flatten the arrays and tables") from None
     limits.check_data_depth(source, data)
     return scenario_from_dict(data, source=source)
-
-
-def shipped_scenarios() -> dict[str, Any]:
-    """Names of the scenarios shipped with the package, mapped to their resources."""
-    folder = resources.files("labc") / "scenarios"
-    return {entry.name[:-5]: entry for entry in folder.iterdir() if entry.name.endswith(".toml")}
