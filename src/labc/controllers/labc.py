@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from labc.controllers.base import Controller, Evaluation, SingularityInfo, register_controller
+from labc.controllers.labc_core import labc_core, second_input_core
 
 GAIN_NAMES: tuple[str, ...] = ("k10", "k11", "k20", "k21", "k30", "k31")
 
@@ -168,14 +169,6 @@ class SacrificedVariable:
     u1: np.ndarray
 
 
-def _clip(u: np.ndarray, limit: float | None) -> tuple[np.ndarray, np.ndarray | bool]:
-    """Clip to [-limit, limit]; also return where the input is free (not saturated)."""
-    if limit is None:
-        return u, True
-    free = np.abs(u) < limit
-    return np.clip(u, -limit, limit), free
-
-
 def sacrificed_variable(
     state: np.ndarray,
     ref1: np.ndarray,
@@ -215,47 +208,18 @@ def sacrificed_variable(
     r1 = np.asarray(ref1, dtype=float)
     r3 = np.asarray(ref3, dtype=float)
     g = gains
-    xi2, v2 = x[..., 1], x[..., 4]
-    e1, e1d = r1[0] - x[..., 0], r1[1] - x[..., 3]
-    e3, e3d = r3[0] - x[..., 2], r3[1] - x[..., 5]
-    D = r1[2] + g.k11 * e1d + g.k10 * e1
-    N = r3[2] + g.k31 * e3d + g.k30 * e3
-    u1, u1_free = _clip(D, options.u1_max)
+    if options.sacrificed == "planned":
+        if ref2 is None:
+            raise ValueError("the 'planned' sacrificed variable needs ref2 (xi2_ref and two derivatives)")
+        c = np.asarray(ref2, dtype=float)
+    else:
+        c = (0.0, 0.0, 0.0)
+    u1_max = np.inf if options.u1_max is None else float(options.u1_max)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # Closed-loop identities: xi1'' = u1 (= D unless clipped), xi3'' = xi2 u1.
-        e1dd = r1[2] - u1
-        Dd = r1[3] + g.k11 * e1dd + g.k10 * e1d
-        u1d = Dd if u1_free is True else np.where(u1_free, Dd, 0.0)
-        e1ddd = r1[3] - u1d
-        Ddd = r1[4] + g.k11 * e1ddd + g.k10 * e1dd
-        e3dd = r3[2] - xi2 * u1
-        e3ddd = r3[3] - (v2 * u1 + xi2 * u1d)
-        Nd = r3[3] + g.k31 * e3dd + g.k30 * e3d
-        Ndd = r3[4] + g.k31 * e3ddd + g.k30 * e3dd
-        if options.sacrificed == "planned":
-            if ref2 is None:
-                raise ValueError("the 'planned' sacrificed variable needs ref2 (xi2_ref and two derivatives)")
-            c = np.asarray(ref2, dtype=float)
-        else:
-            c = np.zeros(3)
-        # M = N - c D and its derivatives; xi2_ez = c + M g(D).
-        M = N - c[0] * D
-        Md = Nd - c[1] * D - c[0] * Dd
-        Mdd = Ndd - c[2] * D - 2.0 * c[1] * Dd - c[0] * Ddd
-        if options.sacrificed == "ratio":
-            dev = M / D
-            dev_d = (Md - dev * Dd) / D
-            dev_dd = (Mdd - 2.0 * dev_d * Dd - dev * Ddd) / D
-        else:
-            eps2 = options.epsilon**2
-            q = D * D + eps2
-            g0 = D / q
-            g1 = (eps2 - D * D) / (q * q)
-            g2 = 2.0 * D * (D * D - 3.0 * eps2) / (q * q * q)
-            dev = M * g0
-            dev_d = Md * g0 + M * g1 * Dd
-            dev_dd = Mdd * g0 + 2.0 * Md * g1 * Dd + M * (g2 * Dd * Dd + g1 * Ddd)
-        z, zd, zdd = c[0] + dev, c[1] + dev_d, c[2] + dev_dd
+        D, N, z, zd, zdd, u1 = labc_core(
+            x[..., 0], x[..., 1], x[..., 2], x[..., 3], x[..., 4], x[..., 5],
+            r1[0], r1[1], r1[2], r1[3], r1[4], r3[0], r3[1], r3[2], r3[3], r3[4], c[0], c[1], c[2],
+            g.k10, g.k11, g.k30, g.k31, options.sacrificed != "ratio", options.epsilon, u1_max)
     return SacrificedVariable(D=D, N=N, xi2_ez=z, xi2_ez_dot=zd, xi2_ez_ddot=zdd, u1=u1)
 
 
@@ -287,8 +251,8 @@ def second_input(
     """
     x = np.asarray(state, dtype=float)
     with np.errstate(invalid="ignore", over="ignore"):
-        u2 = xi2_ez_ddot + gains.k21 * (xi2_ez_dot - x[..., 4]) + gains.k20 * (xi2_ez - x[..., 1])
-    return _clip(u2, u2_max)[0]
+        return second_input_core(x[..., 1], x[..., 4], xi2_ez, xi2_ez_dot, xi2_ez_ddot, gains.k20, gains.k21,
+                                 np.inf if u2_max is None else float(u2_max))
 
 
 def labc_control(

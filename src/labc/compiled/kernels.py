@@ -1,0 +1,110 @@
+"""Numba kernels: the reference-program interpreter and the closed loops the compiled engine runs.
+
+Every kernel is compiled once and cached on disk (``cache=True``); a scenario only brings
+data (its reference programs and parameters), so a new scenario compiles nothing.
+
+The LABC law inside these kernels is :func:`labc.controllers.labc_core.labc_core` itself,
+compiled: the python engines call the same function on NumPy arrays.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from labc.compiled import programs as P
+from labc.controllers.labc_core import labc_core, second_input_core
+
+_jit = numba.njit(cache=True, error_model="numpy")
+labc_core_jit = _jit(labc_core)
+second_input_jit = _jit(second_input_core)
+
+
+@_jit
+def run_program(ops, consts, start, stop, t, stack):
+    """Value of the program ``ops[start:stop]`` at time ``t`` (``stack`` is scratch space)."""
+    sp = 0
+    i = start
+    while i < stop:
+        op = ops[i]
+        a = ops[i + 1]
+        i += 2
+        if op == P.CONST:
+            stack[sp] = consts[a]
+            sp += 1
+        elif op == P.TIME:
+            stack[sp] = t
+            sp += 1
+        elif op <= P.POW:  # binary operators
+            y = stack[sp - 1]
+            x = stack[sp - 2]
+            sp -= 1
+            if op == P.ADD:
+                stack[sp - 1] = x + y
+            elif op == P.SUB:
+                stack[sp - 1] = x - y
+            elif op == P.MUL:
+                stack[sp - 1] = x * y
+            elif op == P.DIV:
+                stack[sp - 1] = x / y
+            else:
+                stack[sp - 1] = x ** y
+        elif op == P.NEG:
+            stack[sp - 1] = -stack[sp - 1]
+        elif op == P.POLY:
+            x = stack[sp - 1]
+            m = int(consts[a])
+            acc = consts[a + m]
+            for j in range(m - 2, -1, -1):
+                acc = acc * x + consts[a + 1 + j]
+            stack[sp - 1] = acc
+        elif op == P.TRUNC:
+            if not t < consts[a]:
+                stack[sp - 1] = 0.0
+        else:
+            x = stack[sp - 1]
+            if op == P.SIN:
+                x = math.sin(x)
+            elif op == P.COS:
+                x = math.cos(x)
+            elif op == P.TAN:
+                x = math.tan(x)
+            elif op == P.EXP:
+                x = math.exp(x)
+            elif op == P.LOG:
+                x = math.log(x) if x > 0 else (-math.inf if x == 0 else math.nan)
+            elif op == P.SQRT:
+                x = math.sqrt(x) if x >= 0 else math.nan
+            elif op == P.TANH:
+                x = math.tanh(x)
+            elif op == P.SINH:
+                x = math.sinh(x)
+            elif op == P.COSH:
+                x = math.cosh(x)
+            elif op == P.ATAN:
+                x = math.atan(x)
+            elif op == P.ASIN:
+                x = math.asin(x) if -1.0 <= x <= 1.0 else math.nan
+            elif op == P.ACOS:
+                x = math.acos(x) if -1.0 <= x <= 1.0 else math.nan
+            elif op == P.ERF:
+                x = math.erf(x)
+            elif op == P.ABS:
+                x = abs(x)
+            elif op == P.ASINH:
+                x = math.asinh(x)
+            elif op == P.ACOSH:
+                x = math.acosh(x) if x >= 1.0 else math.nan
+            elif op == P.ATANH:
+                x = math.atanh(x) if -1.0 < x < 1.0 else math.nan
+            stack[sp - 1] = x
+    return stack[0]
+
+
+@_jit
+def eval_programs(ops, bounds, consts, t, out, stack):
+    """Every program at time ``t`` into ``out`` (one value per program)."""
+    for p in range(bounds.shape[0] - 1):
+        out[p] = run_program(ops, consts, bounds[p], bounds[p + 1], t, stack)
