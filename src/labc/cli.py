@@ -62,7 +62,10 @@ def cli() -> None:
 @click.option("--format", "formats", default="png", show_default=True,
               help="Figure formats, comma separated (png, pdf, svg).")
 @click.option("--force", is_flag=True, help="Replace the files of another run in the output folder.")
-def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, force: bool, **overrides: Any) -> None:
+@click.option("--engine", type=click.Choice(["python", "compiled"]), default="python", show_default=True,
+              help="compiled: Numba kernels (LABC on the chained form, DOP853; others fall back to python, noted).")
+def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, force: bool, engine: str,
+        **overrides: Any) -> None:
     """Simulate SCENARIO (a TOML file, or a shipped name such as paper-tracking).
 
     Writes OUT/timeseries.csv (one row per output time), OUT/result.json (resolved
@@ -82,7 +85,7 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, for
     option = f"--out {out}" if out_dir is not None else f"output folder {out}"
     with OutputFolder(out, force=force, option=option, owner=f"run {sc.name}") as folder:
         with _time_bar(sc.duration) as advance:
-            result = labc.simulate(sc, progress=advance, **options)
+            result = labc.simulate(sc, progress=advance, engine=engine, **options)
         n_figures = 0
         if not no_figures:
             n_figures = len(folder.write_tree(lambda staging: result_figures(result, staging / "figures",

@@ -108,3 +108,30 @@ def eval_programs(ops, bounds, consts, t, out, stack):
     """Every program at time ``t`` into ``out`` (one value per program)."""
     for p in range(bounds.shape[0] - 1):
         out[p] = run_program(ops, consts, bounds[p], bounds[p + 1], t, stack)
+
+
+# -- the LABC law on the chained form ---------------------------------------------------------
+# fparams: a header of law parameters, then the constants of the reference programs.
+F_K10, F_K11, F_K20, F_K21, F_K30, F_K31, F_REGULARISED, F_EPS, F_U1_MAX, F_U2_MAX, F_GUARD, F_BOUND = range(12)
+F_HEADER = 16
+# iparams: [number of programs P, P + 1 program bounds (indices into iparams), instructions ...].
+# The 13 programs: xi1_ref and derivatives 1..4, xi3_ref and 1..4, xi2_ref and 1..2.
+N_PROGRAMS = 13
+REFERENCE_ORDERS = {"xi1": 4, "xi3": 4, "xi2": 2}
+
+
+@_jit
+def _labc_chained(t, y, fp, ip):
+    """The LABC law at (t, y): (D, N, u1, u2), the references evaluated from their programs."""
+    refs = np.empty(N_PROGRAMS)
+    stack = np.empty(P.STACK)
+    for p in range(N_PROGRAMS):
+        refs[p] = run_program(ip, fp, ip[1 + p], ip[2 + p], t, stack)
+    D, N, z, zd, zdd, u1 = labc_core_jit(y[0], y[1], y[2], y[3], y[4], y[5],
+                                         refs[0], refs[1], refs[2], refs[3], refs[4],
+                                         refs[5], refs[6], refs[7], refs[8], refs[9],
+                                         refs[10], refs[11], refs[12],
+                                         fp[F_K10], fp[F_K11], fp[F_K30], fp[F_K31],
+                                         fp[F_REGULARISED] > 0.5, fp[F_EPS], fp[F_U1_MAX])
+    u2 = second_input_jit(y[1], y[4], z, zd, zdd, fp[F_K20], fp[F_K21], fp[F_U2_MAX])
+    return D, N, u1, u2

@@ -58,8 +58,13 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
     return ClosedLoop(plant, controller, scenario.references(), scenario.task)
 
 
+#: Engines of :func:`simulate`: ``"python"`` (SciPy's solvers, any plant and controller) and
+#: ``"compiled"`` (Numba kernels; the LABC law on the chained form, DOP853).
+ENGINES = ("python", "compiled")
+
+
 def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, controller: Controller | None = None,
-             plant: Plant | None = None, **options: Any) -> Result:
+             plant: Plant | None = None, engine: str = "python", **options: Any) -> Result:
     """Simulate a scenario's closed loop.
 
     Parameters
@@ -77,6 +82,11 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     plant : Plant, optional
         A plant to use instead of the scenario's ``[plant]``; the scenario's initial state
         is in chained coordinates and is mapped with ``plant.from_chained``.
+    engine : str
+        ``"python"`` (default) or ``"compiled"``: the same loop, statuses and zeros, the
+        arithmetic of continuous runs in Numba kernels (DOP853 only). A loop the compiled
+        engine cannot run (another plant, controller or method, a sampled run) runs on the
+        python engine, and a note says so.
     **options
         Overrides of the scenario's ``[simulation]`` keys, validated the same way:
         ``method``, ``rtol``, ``atol``, ``max_step``, ``output_step``, ``sample_time``,
@@ -104,6 +114,9 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     >>> res.status
     <Status.COMPLETED: 'completed'>
     """
+    if engine not in ENGINES:
+        raise ScenarioError(f"engine: {engine!r}; use 'python' or 'compiled'")
+    notes: list[str] = []
     if not isinstance(scenario, Scenario):
         raise ScenarioError(f"scenario: expected a labc.Scenario (from labc.load_scenario), got "
                             f"{type(scenario).__name__}; load it with labc.load_scenario(path)")
@@ -116,6 +129,8 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     x0 = loop.plant.from_chained(np.array(scenario.initial_state, dtype=float))
     span = (0.0, scenario.duration)
     if sim.sampled:
+        if engine == "compiled":
+            notes.append("the compiled engine runs continuous loops: this sampled run ran on the python engine")
         if times is not None:
             raise ScenarioError("times: the sampled simulator outputs one row per sample; leave times out "
                                 "or drop simulation.sample_time")
@@ -128,8 +143,19 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
                     or times[0] < 0 or times[-1] > scenario.duration):
                 raise ScenarioError(f"times: need ascending finite values within [0, duration = "
                                     f"{scenario.duration:g}]; fix the array")
-        record = run_continuous(loop, x0, span, continuous_options(scenario), times, progress)
-    return finish_result(loop, record, scenario.to_dict(), notes=reference_notes(scenario))
+        record = None
+        if engine == "compiled":
+            from labc.compiled.programs import NotCompilable
+
+            try:
+                from labc.compiled.engine import run_compiled
+
+                record = run_compiled(loop, x0, span, continuous_options(scenario), times, progress)
+            except NotCompilable as exc:
+                notes.append(f"the compiled engine cannot run this loop ({exc}): it ran on the python engine")
+        if record is None:
+            record = run_continuous(loop, x0, span, continuous_options(scenario), times, progress)
+    return finish_result(loop, record, scenario.to_dict(), notes=[*reference_notes(scenario), *notes])
 
 
 def continuous_options(scenario: Scenario) -> ContinuousOptions:
@@ -171,6 +197,7 @@ __all__ = [
     "BatchRecord",
     "ClosedLoop",
     "ContinuousOptions",
+    "ENGINES",
     "Result",
     "RunRecord",
     "SampledOptions",

@@ -218,7 +218,7 @@ def run_batch(
     metrics = summary.result(status == Status.COMPLETED.value)
     return BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
                        zeros=seen, final_state=x,
-                       simulator={"kind": "batch", "integrator": "RK4", "step": h, "members": B,
+                       simulator={"kind": "batch", "engine": "python", "integrator": "RK4", "step": h, "members": B,
                                   "verdict_rtol": options.rtol, "verdict_atol": options.atol})
 
 

@@ -203,7 +203,7 @@ def run_sampled(
     if out_idx[-1] != last:
         out_idx = np.append(out_idx, last)  # the last sample (and a stop) is always written
     signals = {name: values[out_idx] for name, values in every_sample.items()}
-    simulator = {"kind": "sampled", "sample_time": T0, "derivatives": getattr(controller, "derivatives", None),
+    simulator = {"kind": "sampled", "engine": "python", "sample_time": T0, "derivatives": getattr(controller, "derivatives", None),
                  "plant_integration": "exact zero-order-hold flow" if loop.plant.is_chained else
                  f"{loop.plant.hold_substeps} RK4 sub-steps per sample",
                  "output_step": options.output_step}

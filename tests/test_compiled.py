@@ -1,0 +1,130 @@
+"""The compiled engine runs the same law, references and stop rules as the python engine, and
+gives the same results: states to 1e-8 relative (in practice to rounding), the same statuses,
+zeros, verdicts and messages."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import labc
+from labc.compiled.programs import NotCompilable, compile_references
+from labc.references import Constant, Exponential, Polynomial, Product, References, Sinusoid, Sum, to_reference
+
+STATES = ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot")
+
+
+def _compiled_values(references, t):
+    from labc.compiled import kernels as K
+
+    programs = compile_references(references, K.REFERENCE_ORDERS)
+    out = np.empty(len(programs.layout))
+    K.eval_programs(programs.ops, programs.bounds, programs.consts, t, out, np.empty(64))
+    return out
+
+
+@pytest.mark.parametrize("xi1", [
+    Polynomial([40.0, 0.0, 5e-5]), Sum(Sinusoid(0.3, 1.7, 0.2), Exponential(-0.5, -0.3), Constant(2.0)),
+    Product(Sinusoid(1.0, 0.5), Polynomial([1.0, 0.2, -0.01])), to_reference("0.5*t**2 + sin(pi*t)*exp(-t/3)"),
+    to_reference("sqrt(1 + t**2) + atan(t) - log(2 + t) + tanh(t)/cosh(t)"),
+])
+def test_reference_programs_compute_what_the_references_compute(xi1):
+    refs = References(xi1=xi1, xi3=Sinusoid(0.2, 0.25), xi2=Polynomial([0.1, 0.2]))
+    for t in np.linspace(0.0, 12.0, 37):
+        got = _compiled_values(refs, t)
+        ev = refs.evaluate(t, {"xi1": 4, "xi3": 4, "xi2": 2})
+        want = np.concatenate([ev["xi1"], ev["xi3"], ev["xi2"]])
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
+
+
+def test_planned_references_compile_bit_for_bit():
+    sc = labc.load_scenario("paper-positioning-planned")
+    refs = sc.references()
+    for t in np.linspace(0.0, 40.0, 81):
+        ev = refs.evaluate(t, {"xi1": 4, "xi3": 4, "xi2": 2})
+        np.testing.assert_array_equal(_compiled_values(refs, t), np.concatenate([ev["xi1"], ev["xi3"], ev["xi2"]]))
+
+
+def _pair(name, **changes):
+    sc = labc.load_scenario(name) if isinstance(name, str) else name
+    if changes:
+        sc = labc.scenario_from_dict({**sc.to_dict(), **changes})
+    return labc.simulate(sc), labc.simulate(sc, engine="compiled")
+
+
+def _assert_same(python, compiled, rtol=1e-8):
+    assert compiled.metadata["simulator"]["engine"] == "compiled", compiled.notes
+    assert python.status == compiled.status
+    np.testing.assert_array_equal(python.t, compiled.t)
+    for name in STATES:  # relative to each state's size over the run
+        a, b = python[name], compiled[name]
+        assert np.max(np.abs(a - b)) <= rtol * max(float(np.max(np.abs(a))), 1e-300), name
+    assert [c["verdict"] for c in python.crossings] == [c["verdict"] for c in compiled.crossings]
+    np.testing.assert_allclose([c["time"] for c in python.crossings], [c["time"] for c in compiled.crossings],
+                               rtol=0, atol=1e-12)
+    if python.stop is not None:
+        assert compiled.stop.time == pytest.approx(python.stop.time, abs=1e-12)
+        assert compiled.stop.quantity == python.stop.quantity
+
+
+def test_tracking_with_xi2_given():
+    python, compiled = _pair("paper-tracking", duration=30.0)
+    _assert_same(python, compiled)
+
+
+def test_tracking_with_xi3_given():
+    sc = labc.scenario_from_dict({"name": "t3", "task": "tracking", "duration": 10.0,
+                                  "initial": {"xi": [1.1, 0.0, 0.05]},
+                                  "gains": {"k10": 1.0, "k11": 2.0, "k20": 4.0, "k21": 4.0, "k30": 9.0, "k31": 6.0},
+                                  "reference": {"xi1": "0.5*t**2 + 1", "xi3": "0.1*t**2 + 0.2*sin(t)"}})
+    _assert_same(*_pair(sc))
+
+
+def test_singular_positioning_stops_at_the_same_zero():
+    python, compiled = _pair("paper-positioning")
+    assert python.status == "singular"
+    _assert_same(python, compiled)
+    assert compiled.stop.message == python.stop.message
+
+
+def test_planned_damped_and_limited_laws():
+    _assert_same(*_pair("paper-positioning-planned"))
+    _assert_same(*_pair("paper-positioning", duration=30.0, law={"sacrificed": "damped", "epsilon": 0.01}))
+    _assert_same(*_pair("paper-positioning-planned", limits={"u1": 0.05, "u2": 0.01}))
+
+
+def test_a_threshold_far_from_any_zero_is_noted_the_same_way():
+    sc = labc.scenario_from_dict({"name": "x", "task": "tracking", "duration": 20.0, "initial": {"xi": [40.0, 0, 0]},
+                                  "gains": {"k10": 0.72, "k11": 0.72, "k20": 0.55, "k21": 0.55, "k30": 0.9,
+                                            "k31": 0.9},
+                                  "reference": {"xi1": "40 + 5e-5*t**2", "xi3": "sin(t)"}})
+    python, compiled = _pair(sc)
+    _assert_same(python, compiled)
+    assert python.notes == compiled.notes and any("not a singularity" in n for n in compiled.notes)
+
+
+def test_what_the_compiled_engine_cannot_run_runs_on_the_python_engine():
+    from tests.test_interfaces import LinearStabiliser
+
+    sc = labc.load_scenario("paper-positioning")
+    res = labc.simulate(sc, controller=LinearStabiliser(), engine="compiled")
+    assert res.status == "completed" and res.metadata["simulator"]["engine"] == "python"
+    assert any("compiled engine cannot run this loop (controller 'linear-test' has no compiled kernel)" in n
+               for n in res.notes)
+    sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"), engine="compiled")
+    assert sampled.metadata["simulator"]["engine"] == "python" and "sampled run ran on the python engine" in \
+        " ".join(sampled.notes)
+    rk = labc.simulate(sc, engine="compiled", method="RK45")
+    assert rk.metadata["simulator"]["engine"] == "python"
+    with pytest.raises(labc.ScenarioError, match="engine: 'fast'"):
+        labc.simulate(sc, engine="fast")
+
+
+def test_a_function_without_a_kernel_is_not_compilable():
+    import sympy
+
+    from labc.compiled.programs import Program, emit_sympy
+    from labc.references.expression import T
+
+    with pytest.raises(NotCompilable, match="besselj"):
+        emit_sympy(Program(), sympy.besselj(0, T))
