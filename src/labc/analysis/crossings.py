@@ -357,25 +357,30 @@ class DenominatorTrajectory:
 
     Attributes
     ----------
-    value : callable
-        ``value(t)`` for an array of times.
-    noise : callable
-        ``noise(t)``: its rounding level at those times.
+    parts : callable
+        ``parts(t) -> (value, noise)`` for an array of times: the denominator and its
+        rounding level there, computed together.
     t0, t1 : float
         Interval on which it is valid.
     """
 
-    value: Callable[[np.ndarray], np.ndarray]
-    noise: Callable[[np.ndarray], np.ndarray]
+    parts: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
     t0: float
     t1: float
+
+    def value(self, t: np.ndarray) -> np.ndarray:
+        """The denominator at the times ``t``."""
+        return self.parts(t)[0]
+
+    def noise(self, t: np.ndarray) -> np.ndarray:
+        """Its rounding level at the times ``t``."""
+        return self.parts(t)[1]
 
     def zeros(self, points: int = SCAN_POINTS) -> list[Zero]:
         """Every zero on ``[t0, t1]`` (:func:`find_zeros` on a grid of ``points``)."""
         t = np.linspace(self.t0, self.t1, points)
         with np.errstate(all="ignore"):
-            values = self.value(t)
-            noise = self.noise(t)
+            values, noise = self.parts(t)
 
         def scalar(s: float) -> float:
             with np.errstate(all="ignore"):

@@ -58,7 +58,8 @@ def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
     uses_const = np.isin(ops[0::2], (CONST, POLY, TRUNC))
     ops[1::2] = np.where(uses_const, ops[1::2] + K.F_HEADER, ops[1::2])  # constants sit after the header
     head = 1 + len(programs.bounds)
-    iparams = np.concatenate([[len(programs.bounds) - 1], programs.bounds + head, ops]).astype(np.int64)
+    used = K.N_PROGRAMS if c.law.sacrificed == "planned" else K.N_PROGRAMS - 3  # xi2_ref: the planned rule only
+    iparams = np.concatenate([[used], programs.bounds + head, ops]).astype(np.int64)
     fparams = np.zeros(K.F_HEADER + len(programs.consts))
     g = c.gains
     fparams[[K.F_K10, K.F_K11, K.F_K20, K.F_K21, K.F_K30, K.F_K31]] = [g.k10, g.k11, g.k20, g.k21, g.k30, g.k31]

@@ -111,21 +111,28 @@ def eval_programs(ops, bounds, consts, t, out, stack):
 
 
 # -- the LABC law on the chained form ---------------------------------------------------------
-# fparams: a header of law parameters, then the constants of the reference programs.
+# fparams: a header of law parameters, scratch space for the reference values and the
+# interpreter's stack (no allocation per evaluation), then the constants of the programs.
 F_K10, F_K11, F_K20, F_K21, F_K30, F_K31, F_REGULARISED, F_EPS, F_U1_MAX, F_U2_MAX, F_GUARD, F_BOUND = range(12)
-F_HEADER = 16
+F_SCRATCH = 16
 # iparams: [number of programs P, P + 1 program bounds (indices into iparams), instructions ...].
 # The 13 programs: xi1_ref and derivatives 1..4, xi3_ref and 1..4, xi2_ref and 1..2.
 N_PROGRAMS = 13
 REFERENCE_ORDERS = {"xi1": 4, "xi3": 4, "xi2": 2}
+#: Where the stack starts, and the constants (after the reference values and the stack).
+F_STACK = F_SCRATCH + N_PROGRAMS
+F_HEADER = F_STACK + P.STACK
 
 
 @_jit
 def _labc_chained(t, y, fp, ip):
-    """The LABC law at (t, y): (D, N, u1, u2), the references evaluated from their programs."""
-    refs = np.empty(N_PROGRAMS)
-    stack = np.empty(P.STACK)
-    for p in range(N_PROGRAMS):
+    """The LABC law at (t, y): (D, N, u1, u2), the references evaluated from their programs.
+
+    ``ip[0]`` programs are run (10 when xi2_ref is not used: its values stay zero).
+    """
+    refs = fp[F_SCRATCH:F_STACK]
+    stack = fp[F_STACK:F_HEADER]
+    for p in range(ip[0]):
         refs[p] = run_program(ip, fp, ip[1 + p], ip[2 + p], t, stack)
     D, N, z, zd, zdd, u1 = labc_core_jit(y[0], y[1], y[2], y[3], y[4], y[5],
                                          refs[0], refs[1], refs[2], refs[3], refs[4],

@@ -398,7 +398,7 @@ class LabcController(Controller):
                 e = error_solution(g.k10, g.k11, e0, ed0, t, t0, magnitudes=True)
                 r = ref1.derivatives(t, 2)
                 D = r[2] + g.k11 * e[1] + g.k10 * e[0]
-                mag = ref1.magnitudes(t, 2)[2] + g.k11 * e[4] + g.k10 * e[3]
+                mag = ref1.magnitudes(t, 2, values=r)[2] + g.k11 * e[4] + g.k10 * e[3]
                 return D, ERROR_FACTOR * EPS * mag
         else:
             U1 = self.law.u1_max
@@ -417,11 +417,11 @@ class LabcController(Controller):
                 y = sol.sol(t)
                 r = ref1.derivatives(t, 2)
                 D = r[2] + g.k11 * (r[1] - y[1]) + g.k10 * (r[0] - y[0])
-                m = ref1.magnitudes(t, 2)
+                m = ref1.magnitudes(t, 2, values=r)
                 mag = m[2] + g.k11 * (m[1] + np.abs(y[1])) + g.k10 * (m[0] + np.abs(y[0]))
                 return D, ERROR_FACTOR * (EPS + 1e-12) * mag
 
-        return DenominatorTrajectory(value=lambda t: parts(t)[0], noise=lambda t: parts(t)[1], t0=t0, t1=t1)
+        return DenominatorTrajectory(parts=parts, t0=t0, t1=t1)
 
     def numerator_error(self, t, x, refs, rtol: float, atol: float) -> np.ndarray:
         """Error of N = xi3_ref'' + k31 e3' + k30 e3: rounding of its terms and the run's tolerance on xi3, xi3'.

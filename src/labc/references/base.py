@@ -136,15 +136,16 @@ class Reference(ABC):
     def _fill(self, t: np.ndarray, order: int, out: np.ndarray) -> None:
         """Write derivatives 0..order at float array ``t`` into ``out``."""
 
-    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
+    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER, values: np.ndarray | None = None) -> np.ndarray:
         """Magnitude of the terms each derivative is summed from, same shape as :meth:`derivatives`.
 
         The rounding error of a computed derivative is about machine epsilon times this. It
         exceeds the magnitude of the value where terms cancel (a polynomial near a root):
         the crossing analysis uses it to tell a sign from rounding noise. The default is the
-        magnitude of the value itself.
+        magnitude of the value itself (``values``, the derivatives at ``t`` when the caller has
+        them, saves computing them again).
         """
-        return np.abs(self.derivatives(t, order))
+        return np.abs(self.derivatives(t, order) if values is None else values)
 
     def __call__(self, t: ArrayLike) -> np.ndarray | np.float64:
         """Value of the reference at ``t`` (same shape as ``t``).
@@ -290,7 +291,7 @@ class Polynomial(Reference):
         for k in range(order + 1):
             out[k] = npoly.polyval(t, self._derivative_coefficients[k])
 
-    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
+    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER, values: np.ndarray | None = None) -> np.ndarray:
         order = _check_order(order)
         tt = np.abs(np.asarray(t, dtype=np.float64))
         return np.stack([npoly.polyval(tt, np.abs(self._derivative_coefficients[k])) for k in range(order + 1)])
@@ -408,7 +409,7 @@ class Sum(Reference):
         for term in self.terms:
             out += term.derivatives(t, order)
 
-    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
+    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER, values: np.ndarray | None = None) -> np.ndarray:
         return sum(term.magnitudes(t, order) for term in self.terms)
 
     def to_sympy(self) -> sympy.Expr:
@@ -443,7 +444,7 @@ class Product(Reference):
         for n in range(order + 1):
             out[n] = sum(math.comb(n, k) * da[k] * db[n - k] for k in range(n + 1))
 
-    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
+    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER, values: np.ndarray | None = None) -> np.ndarray:
         ma, mb = self.a.magnitudes(t, order), self.b.magnitudes(t, order)
         return np.stack([sum(math.comb(n, k) * ma[k] * mb[n - k] for k in range(n + 1)) for n in range(order + 1)])
 

@@ -101,7 +101,7 @@ class TruncatedPolynomial(Reference):
         self._fill(tt, order, out)
         return out
 
-    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
+    def magnitudes(self, t: ArrayLike, order: int = MAX_ORDER, values: np.ndarray | None = None) -> np.ndarray:
         order = _check_order(order)
         tt = np.asarray(t, dtype=np.float64)
         out = np.empty((order + 1,) + self.coefficients.shape[:-1] + tt.shape)
