@@ -62,6 +62,8 @@ __all__ = [
     "DEFAULT_MAX_ROWS",
     "MAX_ROWS_RANGE",
     "ROW_BYTES",
+    "MAX_SWEEP_POINTS",
+    "MAX_SWEEP_TIMESERIES_BYTES",
     "RANGES",
     "REASONS",
     "BoundedCallError",
@@ -198,6 +200,15 @@ MAX_ROWS_RANGE = (1, 10**12)
 #: Peak memory per output row of ``labc run``, bytes (measured: states, signals, the CSV
 #: text and result), used to state what a refused run would have needed.
 ROW_BYTES = 1200
+
+#: Most grid points of one ``labc sweep`` (the product of the lengths of its ``--grid``
+#: axes). Each point is a full run (0.1 s to seconds): 1e5 points are a day of computing
+#: on two cores, and their summaries about 25 MB.
+MAX_SWEEP_POINTS = 100_000
+
+#: Largest ``timeseries.nc`` of ``labc sweep --save-timeseries``, bytes before compression
+#: (points x kept rows x columns x 8): the time series are held in memory until written.
+MAX_SWEEP_TIMESERIES_BYTES = 2_000_000_000
 
 #: Key -> (name of the constant holding its limit, signed). A constant that is a pair is the
 #: range (low, high); a single number is the largest magnitude, of either sign when

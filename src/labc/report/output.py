@@ -1,6 +1,6 @@
 """Output folders that always hold one consistent set of files.
 
-Every command that writes (``run``, ``reproduce``, ``study``) goes through
+Every command that writes (``run``, ``reproduce``, ``study``, ``sweep``) goes through
 :class:`OutputFolder`:
 
 * **containment**: files are named by the program (``timeseries.csv``, ``figures/u1.png``),
@@ -35,7 +35,7 @@ from labc.errors import OutputError, ScenarioError
 LOCK_FILE = ".labc.lock"
 OWNER_FILE = ".labc-owner"
 #: Files and folders a labc command writes; a folder holding any of them holds a run.
-RUN_MARKERS = ("result.json", "timeseries.csv", "report.md", "study.json", "runs.csv")
+RUN_MARKERS = ("result.json", "timeseries.csv", "report.md", "study.json", "runs.csv", "sweep.nc", "timeseries.nc")
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._+-]+")
 
 
