@@ -359,6 +359,127 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
         sys.exit(EXIT_INTERRUPTED)
 
 
+@cli.command()
+@click.argument("scenario", metavar="SCENARIO")
+@click.option("--grid", "grids", multiple=True, metavar="NAME=SPEC",
+              help="A parameter and its values: NAME=START:STOP:NUM (NUM values, both ends included), "
+                   "NAME=log:START:STOP:NUM (log spacing) or NAME=V1,V2,... Repeat for more parameters. NAME: a "
+                   "gain (k10), an initial value (xi1_0, xi2_dot_0), duration, sample_time, another [simulation] "
+                   "number (rtol, output_step, ...) or a dotted key (law.epsilon, plan.horizon, limits.u2).")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder. Default: labc-sweep/<scenario name>.")
+@click.option("--workers", type=int, default=None,
+              help="Local processes (default: the cores of this machine); 1 runs the points one after another "
+                   "in this process.")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run on the Dask distributed cluster whose scheduler is at ADDRESS (e.g. tcp://host:8786); "
+                   "needs labc[dask] here and the same labc on every worker.")
+@click.option("--chunk-size", type=int, default=None,
+              help="Grid points per task (default: about four tasks per worker, at most 8 points).")
+@click.option("--save-timeseries", "every", type=int, default=None, metavar="K",
+              help="Also write timeseries.nc: every K-th output row of each run, and its last row.")
+@click.option("--no-figures", is_flag=True, help="Write only the NetCDF files.")
+@click.option("--format", "formats", default="png", show_default=True,
+              help="Figure formats, comma separated (png, pdf, svg).")
+@click.option("--force", is_flag=True, help="Replace the files of another command in the output folder.")
+def sweep(scenario: str, grids: tuple[str, ...], out_dir: Path | None, workers: int | None, scheduler: str | None,
+          chunk_size: int | None, every: int | None, no_figures: bool, formats: str, force: bool) -> None:
+    """Run SCENARIO over a grid of its numbers and map the outcome.
+
+    Each grid point is the scenario with the --grid numbers changed, checked as a scenario
+    file is (every point before the sweep starts) and run as `labc run` runs it: the same
+    status, zeros of D and summary. Writes OUT/sweep.nc (an xarray/NetCDF-4 Dataset: one
+    dimension per grid parameter, the summary quantities of result.json as variables, the
+    status as text and as exit code), one figure per quantity in OUT/figures and, with
+    --save-timeseries, OUT/timeseries.nc. Exit code 0 whatever the points' statuses; 130 on
+    Ctrl-C (the points run so far are written, the others have status 'interrupted').
+    See docs/sweep.md.
+    """
+    import shlex
+
+    import numpy as np
+    from tqdm import tqdm
+
+    import labc
+    from labc.analysis.sweep import (
+        MAX_WORKERS,
+        DaskExecutor,
+        LocalExecutor,
+        SequentialExecutor,
+        check_sweep,
+        default_chunk_size,
+        default_workers,
+        plan_sweep,
+        run_sweep,
+    )
+    from labc.limits import _bytes
+    from labc.report.output import OutputFolder, safe_folder_name
+    from labc.report.sweep_report import SWEEP_FILE, TIMESERIES_FILE, write_sweep
+
+    fmt_list = _formats(formats)
+    if not grids:
+        raise click.BadParameter("missing; give at least one, e.g. --grid k10=0.5:2:4", param_hint="--grid")
+    if workers is not None and not 1 <= workers <= MAX_WORKERS:
+        raise click.BadParameter(f"{workers}: use 1 to {MAX_WORKERS}", param_hint="--workers")
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("give --workers (local processes) or --scheduler (a Dask cluster), not both")
+    if chunk_size is not None and chunk_size < 1:
+        raise click.BadParameter(f"{chunk_size}: must be at least 1", param_hint="--chunk-size")
+    if every is not None and every < 1:
+        raise click.BadParameter(f"{every}: must be at least 1 (1 keeps every row)", param_hint="--save-timeseries")
+    sc = labc.load_scenario(scenario)
+    plan = plan_sweep(sc, grids)
+    out = out_dir if out_dir is not None else Path("labc-sweep") / safe_folder_name(sc.name)
+    option = f"--out {out}" if out_dir is not None else f"output folder {out}"
+    shown = sys.stderr.isatty() or os.environ.get("LABC_PROGRESS") == "1"
+    words = ["labc", "sweep", scenario, *[w for g in grids for w in ("--grid", g)]]
+    for flag, value in (("--workers", workers), ("--scheduler", scheduler), ("--chunk-size", chunk_size),
+                        ("--save-timeseries", every)):
+        if value is not None:
+            words += [flag, str(value)]
+    command = shlex.join(words)
+    with OutputFolder(out, force=force, option=option, owner=f"sweep {sc.name}") as folder:
+        if scheduler is not None:
+            executor = DaskExecutor(scheduler)
+        else:
+            n = workers if workers is not None else default_workers()
+            executor = SequentialExecutor() if n == 1 else LocalExecutor(n)
+        try:
+            with tqdm(total=plan.size, desc="checking", unit="point", file=sys.stderr, leave=False, delay=1.0,
+                      disable=not shown) as bar:
+                check = check_sweep(plan, every, progress=bar.update)
+            chunk = chunk_size if chunk_size is not None else default_chunk_size(plan.size, executor.workers)
+            where = (f"on the Dask cluster {executor.address} ({executor.workers} threads)" if scheduler is not None
+                     else "in this process" if executor.workers == 1 else f"on {executor.workers} local processes")
+            sizes = f"{SWEEP_FILE} about {_bytes(check.sweep_bytes)}" + (
+                f", {TIMESERIES_FILE} up to {_bytes(check.timeseries_bytes)} before compression" if every else "")
+            click.echo(f"sweep {sc.name}: {plan.describe()} {where}, chunks of {chunk}; {sizes}", err=True)
+            for note in executor.notes:
+                _err(f"note: {note}")
+            with tqdm(total=plan.size, desc="sweep", unit="point", file=sys.stderr, leave=False,
+                      disable=not shown) as bar:
+                result = run_sweep(plan, executor, chunk_size=chunk, timeseries_every=every, progress=bar.update)
+        finally:
+            executor.close()
+        files = write_sweep(result, folder, command, formats=fmt_list, figures=not no_figures)
+    counts = ", ".join(f"{n} {status}" for status, n in result.counts().items())
+    converged = int(np.nansum(result.values["converged"] == 1.0))
+    click.echo(f"{sc.name}: {plan.describe()} in {result.elapsed:.1f} s: {counts}; converged {converged} of "
+               f"{plan.size}")
+    n_figures = sum(1 for f in files if f.parent.name == "figures")
+    names = [SWEEP_FILE] + ([TIMESERIES_FILE] if result.timeseries is not None else [])
+    click.echo(f"wrote {', '.join(str(out / n) for n in names)}"
+               + (f" and {n_figures} figure files in {out / 'figures'}" if n_figures else ""))
+    if result.interrupted:
+        _err(f"interrupted: {result.run_points} of {plan.size} points ran and are written; the others have status "
+             "'interrupted' and NaN values")
+        sys.exit(EXIT_INTERRUPTED)
+    if result.lost:
+        _err(f"failed: {result.lost} of {plan.size} points could not be run (their process died; see their "
+             "message in sweep.nc); the others are written")
+        sys.exit(EXIT_FAILURE)
+
+
 @cli.command(name="scenarios")
 def list_scenarios() -> None:
     """List the scenarios shipped with labc (usable by name wherever a file is asked)."""
