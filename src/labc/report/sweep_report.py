@@ -216,11 +216,21 @@ def _is_log(ds: Any, name: str) -> bool:
                 and ds[name].attrs.get("spacing") == "list")
 
 
-def _norm(name: str, values: np.ndarray):
-    """Colour scale of a quantity: log when positive over two decades or more, discrete for counts."""
+def _norm(name: str, values: np.ndarray, completed: np.ndarray | None = None):
+    """Colour scale of a quantity: log when positive over two decades or more, discrete for counts.
+
+    The scale spans the points that completed when some did and the quantity is not a
+    count: a run stopped next to a pole of xi2_ez peaks at 1e40, which would leave one
+    colour to every completed point. Values beyond the scale take its end colours (the
+    colour bar's arrows).
+    """
     import matplotlib.colors as mcolors
 
     finite = values[np.isfinite(values)]
+    if completed is not None and name not in ("converged", "samples") and not name.endswith("crossings"):
+        chosen = values[np.isfinite(values) & completed]
+        if len(chosen):
+            finite = chosen
     if name == "converged":
         return mcolors.BoundaryNorm([-0.5, 0.5, 1.5], 2), [0, 1], ["no", "yes"]
     if len(finite) == 0:
@@ -355,7 +365,7 @@ def _figure_2d(ds: Any, name: str, path_stem: Path, formats: Sequence[str]) -> l
         import matplotlib
 
         data = np.asarray(ds[name].values, dtype=float)
-        norm, ticks, ticklabels = _norm(name, data)
+        norm, ticks, ticklabels = _norm(name, data, statuses == Status.COMPLETED.value)
         cmap = (matplotlib.colors.ListedColormap(["#f4a582", "#4393c3"]) if name == "converged"
                 else matplotlib.colormaps["viridis"].copy())
     slices, total = _panel_slices(ds, dims)
@@ -387,7 +397,13 @@ def _figure_2d(ds: Any, name: str, path_stem: Path, formats: Sequence[str]) -> l
             fig.text(0.5, 0.5, "no grid point has a value", ha="center", va="center", fontsize=9,
                      bbox={"facecolor": "white", "edgecolor": "0.5", "boxstyle": "round"})
         else:
-            bar = fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.9 if n == 1 else 0.6, pad=0.02)
+            finite = data[np.isfinite(data)]
+            vmin, vmax = getattr(norm, "vmin", None), getattr(norm, "vmax", None)
+            low = bool(vmin is not None and len(finite) and finite.min() < vmin - 1e-12 * abs(vmin))
+            high = bool(vmax is not None and len(finite) and finite.max() > vmax + 1e-12 * abs(vmax))
+            extend = "both" if low and high else "min" if low else "max" if high else "neither"
+            bar = fig.colorbar(mesh, ax=axes.ravel().tolist(), shrink=0.9 if n == 1 else 0.6, pad=0.02,
+                               extend=extend)
         if bar is None:
             pass
         elif ticks is not None:
