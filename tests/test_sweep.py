@@ -259,7 +259,7 @@ def test_tracking_points_equal_single_runs(tmp_path):
     sc = labc.scenario_from_dict(tomllib.loads(SMALL_TRACKING), source="small.toml")
     plan = sw.plan_sweep(sc, ["xi1_dot_0=0,2", "k10=1,3"])
     sw.check_sweep(plan)
-    result = sw.run_sweep(plan, sw.SequentialExecutor())
+    result = sw.run_sweep(plan, sw.LocalExecutor(2), chunk_size=1)  # SymPy builds xi2_ref in each process
     assert sorted(result.counts().items()) == [("completed", 2), ("singular", 2)]
     for flat in range(plan.size):
         index = np.unravel_index(flat, plan.shape)
