@@ -1,5 +1,5 @@
 """Analysis: crossing analysis, closed-form error solutions, singularity prediction, gain
-design, metrics and studies.
+design, metrics, studies and sweeps.
 
 The public functions are importable from here (``from labc.analysis import predict``);
 submodules load on first use, so importing one piece does not import them all.
@@ -19,6 +19,7 @@ _EXPORTS = {
     "frequency_from_gains": "design", "search_crossing_free_gains": "design", "GainSearch": "design",
     "RunSummary": "metrics", "settling_time": "metrics", "summary_metrics": "metrics",
     "run_study": "study", "StudyResult": "study", "study_settings": "study",
+    "plan_sweep": "sweep", "check_sweep": "sweep", "run_sweep": "sweep", "SweepResult": "sweep",
 }
 
 __all__ = sorted(_EXPORTS)

@@ -442,7 +442,7 @@ def check_sweep(plan: SweepPlan, timeseries_every: int | None = None,
             if progress is not None:
                 progress(1)
     columns = tuple(closed_loop(plan.scenario).columns)
-    per_point = len(VARIABLES) * 8 + 2 + 16 + 120  # numbers, status code, status, message
+    per_point = len(VARIABLES) * 8 + 2 + 16 + 250  # numbers, status code, status, message (measured)
     sweep_bytes = plan.size * per_point + 4_000 * (len(VARIABLES) + 3) + 20_000  # HDF5 headers per variable
     ts_bytes = 0
     if timeseries_every is not None:
