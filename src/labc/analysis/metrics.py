@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from labc.analysis import summary_core as core
+
 #: Settling band of each error, relative to its peak over the run.
 SETTLING_FRACTION = 0.02
 #: Errors that never exceed this fraction of the tolerance are settled from the start (noise).
@@ -37,49 +39,11 @@ SETTLING_FLOOR_FRACTION = 1e-3
 TOLERANCE = 1e-3
 
 
-class _Settling:
-    """Exact settling time into ``max(fraction * running peak, floor)``, row chunk by chunk."""
-
-    def __init__(self, shape: tuple[int, ...], fraction: float, floor: float) -> None:
-        self.fraction, self.floor = fraction, floor
-        self.peak = np.zeros(shape)
-        self.time = np.full(shape, np.nan)
-        self.pending = np.ones(shape, dtype=bool)  # waiting for the sample after the last one above
-
-    def update(self, t: np.ndarray, mag: np.ndarray, active: np.ndarray) -> None:
-        # mag: (k,) + shape; non-finite magnitudes count as above every band.
-        k = mag.shape[0]
-        if k == 1:  # one row (a batch step): the same rule without the chunk bookkeeping
-            m = mag[0]
-            finite = np.isfinite(m)
-            peak = np.maximum(self.peak, np.where(finite, m, 0.0))
-            above = ~finite | (m >= np.maximum(self.fraction * peak, self.floor))
-            t0 = float(t[0])
-            self.time = np.where(active & ~above & self.pending, t0, self.time)
-            self.pending = np.where(active, above, self.pending)
-            self.peak = np.where(active, peak, self.peak)
-            return
-        finite = np.isfinite(mag)
-        peaks = np.maximum.accumulate(np.concatenate([self.peak[None], np.where(finite, mag, 0.0)]), axis=0)[1:]
-        band = np.maximum(self.fraction * peaks, self.floor)
-        above = ~finite | (mag >= band)
-        any_above = above.any(axis=0)
-        last = k - 1 - np.argmax(above[::-1], axis=0)  # index of the last row above (if any)
-        times = np.broadcast_to(t.reshape((k,) + (1,) * (mag.ndim - 1)), mag.shape)
-        next_time = np.take_along_axis(times, np.minimum(last + 1, k - 1)[None], axis=0)[0]
-        settled_inside = any_above & (last < k - 1)
-        new_time = np.where(settled_inside, next_time, np.where(~any_above & self.pending, times[0], self.time))
-        new_pending = np.where(any_above, last == k - 1, self.pending & False)
-        self.time = np.where(active, new_time, self.time)
-        self.pending = np.where(active, new_pending, self.pending)
-        self.peak = np.where(active, peaks[-1], self.peak)
-
-    def result(self) -> np.ndarray:
-        return np.where(self.pending, np.nan, self.time)
-
-
 class RunSummary:
     """Reduce a run's (or a batch's) signals to its summary, chunk of rows by chunk.
+
+    The rule for each row is :func:`labc.analysis.summary_core.summary_row`, compiled; the
+    compiled batch engine folds its rows with the same function.
 
     Parameters
     ----------
@@ -102,14 +66,11 @@ class RunSummary:
         self.errors, self.targets = tuple(errors), tuple(targets)
         self.peaks, self.minima = tuple(peaks), tuple(minima)
         self.shape, self.tolerance = tuple(shape), float(tolerance)
-        floor = SETTLING_FLOOR_FRACTION * self.tolerance
-        self._settle = {e: _Settling(self.shape, SETTLING_FRACTION, floor) for e in self.errors}
-        self._settle_all = _Settling(self.shape, 0.0, self.tolerance)
-        self._peak = {s: np.zeros(self.shape) for s in self.peaks}
-        self._min = {s: np.full(self.shape, np.inf) for s in self.minima}
-        self._final = {s: np.full(self.shape, np.nan) for s in (*self.errors, *self.targets)}
-        self.t_end = np.full(self.shape, np.nan)
-        self.samples = np.zeros(self.shape, dtype=int)
+        self.floor = SETTLING_FLOOR_FRACTION * self.tolerance
+        self.counts = (len(self.errors), len(self.targets), len(self.peaks), len(self.minima))
+        self.row_names = (*self.errors, *self.targets, *self.peaks, *self.minima)
+        self.members = int(np.prod(self.shape, dtype=int))
+        self.accumulator = core.new_accumulator((self.members,), *self.counts)
 
     @classmethod
     def for_loop(cls, loop: Any, shape: tuple[int, ...] = (), tolerance: float = TOLERANCE) -> "RunSummary":
@@ -121,29 +82,20 @@ class RunSummary:
 
     def update(self, signals: Mapping[str, np.ndarray], active: np.ndarray | bool = True) -> None:
         """Take ``k`` more rows: each signal has shape ``(k,) + shape``; ``active`` masks members still running."""
+        from labc.compiled.summary import summary_rows
+
         t = np.asarray(signals["t"], dtype=float)
         k = t.shape[0]
         if k == 0:
             return
-        active = np.broadcast_to(np.asarray(active, dtype=bool), self.shape)
-        t_rows = t if t.ndim == 1 else t.reshape(k, -1)[:, 0]
-        for e in self.errors:
-            self._settle[e].update(t_rows, np.abs(np.asarray(signals[e], dtype=float)), active)
-        if self.targets:
-            worst = np.max(np.stack([np.abs(np.asarray(signals[s], dtype=float)) for s in self.targets]), axis=0)
-            self._settle_all.update(t_rows, worst, active)
-        for s in self.peaks:
-            a = np.abs(np.asarray(signals[s], dtype=float))
-            self._peak[s] = np.where(active, np.fmax(self._peak[s], np.max(np.where(np.isfinite(a), a, 0.0), 0)),
-                                     self._peak[s])
-        for s in self.minima:
-            a = np.abs(np.asarray(signals[s], dtype=float))
-            self._min[s] = np.where(active, np.fmin(self._min[s], np.min(np.where(np.isfinite(a), a, np.inf), 0)),
-                                    self._min[s])
-        for s in self._final:
-            self._final[s] = np.where(active, np.asarray(signals[s], dtype=float)[-1], self._final[s])
-        self.t_end = np.where(active, t_rows[-1], self.t_end)
-        self.samples = np.where(active, self.samples + k, self.samples)
+        t_rows = np.ascontiguousarray(t if t.ndim == 1 else t.reshape(k, -1)[:, 0])
+        rows = np.empty((k, self.members, len(self.row_names)))
+        for j, name in enumerate(self.row_names):
+            rows[:, :, j] = np.broadcast_to(np.asarray(signals[name], dtype=float), (k,) + self.shape).reshape(
+                k, self.members)
+        active = np.broadcast_to(np.asarray(active, dtype=bool), self.shape).reshape(self.members)
+        summary_rows(self.accumulator, t_rows, rows, np.ascontiguousarray(active), *self.counts, SETTLING_FRACTION,
+                     self.floor, self.tolerance)
 
     def result(self, completed: np.ndarray | bool) -> dict[str, Any]:
         """The metrics: floats (None where undefined) for a single run, arrays for a batch.
@@ -153,20 +105,36 @@ class RunSummary:
         completed : bool or ndarray of bool
             Which runs reached the horizon; settling times and convergence are defined for those only.
         """
+        return self.metrics(self.accumulator, completed)
+
+    def metrics(self, accumulator: np.ndarray, completed: np.ndarray | bool) -> dict[str, Any]:
+        """The metrics of accumulators of this summary's layout (``(members, size)``), as :meth:`result`.
+
+        The compiled batch engine fills accumulators itself and reads them here.
+        """
+        acc = np.asarray(accumulator, dtype=float).reshape(self.shape + (-1,))
         completed = np.broadcast_to(np.asarray(completed, dtype=bool), self.shape)
-        out: dict[str, Any] = {"t_end": self.t_end, "samples": self.samples}
-        for e in self.errors:
-            out[f"final_abs_{e}"] = np.abs(self._final[e])
-            out[f"settling_time_{e}"] = np.where(completed, self._settle[e].result(), np.nan)
+        n_err, n_tgt, n_peak, n_min = self.counts
+
+        def settled(i: int) -> np.ndarray:
+            return np.where(completed & (acc[..., i + 2] < 0.5), acc[..., i + 1], np.nan)
+
+        out: dict[str, Any] = {"t_end": acc[..., -2], "samples": acc[..., -1].astype(int)}
+        for j, e in enumerate(self.errors):
+            out[f"final_abs_{e}"] = np.abs(acc[..., core.PER_ERROR * j + 3])
+            out[f"settling_time_{e}"] = settled(core.PER_ERROR * j)
+        s = core.PER_ERROR * n_err
         if self.targets:
-            finals = np.stack([np.abs(self._final[s]) for s in self.targets])
+            finals = np.abs(np.moveaxis(acc[..., s + core.TARGET_SETTLING:s + core.TARGET_SETTLING + n_tgt], -1, 0))
             out["converged"] = completed & np.all(finals < self.tolerance, axis=0)
-            out["settling_time"] = np.where(completed, self._settle_all.result(), np.nan)
+            out["settling_time"] = settled(s)
             out["final_target_error"] = np.max(finals, axis=0)
-        for s in self.peaks:
-            out[f"peak_abs_{s}"] = self._peak[s]
-        for s in self.minima:
-            out[f"min_abs_{s}"] = np.where(np.isfinite(self._min[s]), self._min[s], np.nan)
+        p0 = s + core.TARGET_SETTLING + n_tgt
+        for j, name in enumerate(self.peaks):
+            out[f"peak_abs_{name}"] = acc[..., p0 + j]
+        for j, name in enumerate(self.minima):
+            m = acc[..., p0 + n_peak + j]
+            out[f"min_abs_{name}"] = np.where(np.isfinite(m), m, np.nan)
         if self.shape == ():
             return {k: _scalar(v) for k, v in out.items()}
         return out
@@ -187,9 +155,9 @@ def settling_time(t: np.ndarray, error: np.ndarray, tolerance: float = TOLERANCE
 
     The same reducer as the run summaries, with a fixed band.
     """
-    tracker = _Settling((), 0.0, float(tolerance))
-    tracker.update(np.asarray(t, dtype=float), np.abs(np.asarray(error, dtype=float)), np.asarray(True))
-    return _scalar(tracker.result())
+    summary = RunSummary((), ("error",), (), (), (), float(tolerance))
+    summary.update({"t": np.asarray(t, dtype=float), "error": np.asarray(error, dtype=float)})
+    return summary.result(True)["settling_time"]
 
 
 def summary_metrics(loop: Any, signals: Mapping[str, np.ndarray], completed: bool,
