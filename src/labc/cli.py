@@ -312,7 +312,10 @@ def _print_prediction(sc, pred) -> None:
               help="Output folder. Default: labc-study/<scenario name>.")
 @click.option("--format", "formats", default="png", show_default=True, help="Figure formats, comma separated.")
 @click.option("--force", is_flag=True, help="Replace the files of another command in the output folder.")
-def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats: str, force: bool) -> None:
+@click.option("--engine", type=click.Choice(["compiled", "python"]), default="compiled", show_default=True,
+              help="Batch engine: compiled (Numba, every core) or python (NumPy, for checking); same results.")
+def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats: str, force: bool,
+          engine: str) -> None:
     """Compare law variants over many random initial states of SCENARIO.
 
     The [study] table of the scenario gives the distribution (uniform box) and the
@@ -346,11 +349,12 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
 
     with OutputFolder(out, force=force, option=option, owner=f"study {sc.name}") as folder:
         try:
-            result = run_study(sc, samples=samples, seed=seed, progress=progress)
+            result = run_study(sc, samples=samples, seed=seed, progress=progress, engine=engine)
         finally:
             for bar in bars:
                 bar.close()
-        command = f"labc study {scenario} --samples {samples} --seed {seed}"
+        command = f"labc study {scenario} --samples {samples} --seed {seed}" + (
+            f" --engine {engine}" if engine != "compiled" else "")
         files = folder.write_tree(lambda staging: write_study(result, staging, command, formats=fmt_list),
                                   last=("study.md",))
     click.echo(table_markdown(result))

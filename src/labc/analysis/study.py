@@ -165,7 +165,8 @@ def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
 
 
 def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
-              progress: Callable[[str, int, int], Callable[[int], None]] | None = None) -> StudyResult:
+              progress: Callable[[str, int, int], Callable[[int], None]] | None = None,
+              engine: str = "compiled") -> StudyResult:
     """Simulate every variant of the study over the same ``samples`` random initial states.
 
     Parameters
@@ -179,6 +180,9 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     progress : callable, optional
         ``progress(variant, index, total_steps)`` returns a callback taking a step count
         (the CLI passes a progress bar).
+    engine : {"compiled", "python"}
+        The batch engine (:func:`labc.simulate.batch.run_batch`): the same steps, rules and
+        metrics either way; the compiled one runs the members on every core.
 
     Returns
     -------
@@ -195,7 +199,7 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
         loop = variant_loop(scenario, settings, variant, states)
         callback = progress(variant, i, n_steps) if progress is not None else None
         x0 = loop.plant.from_chained(states)
-        records[variant] = run_batch(loop, x0, (0.0, scenario.duration), options, progress=callback)
+        records[variant] = run_batch(loop, x0, (0.0, scenario.duration), options, progress=callback, engine=engine)
         if np.any(records[variant].status == Status.INTERRUPTED.value):
             break  # Ctrl-C: the variants done so far are kept, the others are not started
     return StudyResult(scenario=scenario, settings=settings, samples=samples, seed=seed, states=states,

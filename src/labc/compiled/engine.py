@@ -22,7 +22,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from labc.compiled.programs import CONST, POLY, TRUNC, NotCompilable, compile_references
+from labc.compiled.programs import CONST, POLY, TIME, TRUNC, UNTIL, NotCompilable, compile_references
 from labc.outcome import Stop
 from labc.simulate.continuous import DEFAULT_OUTPUT_STEP, ContinuousOptions, output_grid
 from labc.simulate.loop import ClosedLoop
@@ -33,11 +33,20 @@ from labc.simulate.stops import StopRules, interrupted
 STEPS_PER_CALL = 2000
 
 
-def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
+def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The kernel parameters of a loop: (fparams, iparams), or :class:`NotCompilable`.
 
-    fparams holds the gains, the rule, epsilon and the limits, then the constants of the
-    reference programs; iparams the program bounds and instructions.
+    fparams holds the gains, the rule, epsilon and the limits, the reference values and the
+    interpreter's stack, then the constants of the reference programs; iparams the programs
+    (which of them depend on time, their bounds, their instructions).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The closed loop.
+    members : int, optional
+        A batch of this many members: fparams gets one row per member (batched references
+        and epsilon give each its own values); iparams, the same programs for all, one row.
     """
     from labc.compiled import kernels as K
     from labc.controllers.labc import LabcController
@@ -51,24 +60,42 @@ def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
     if c.derivatives != "exact":
         raise NotCompilable("backward differences need the sampled engine")
     eps = np.asarray(c.law.epsilon, dtype=float)
-    if eps.ndim:
-        raise NotCompilable("one epsilon per batch member is not compiled one run at a time")
     programs = compile_references(loop.references, K.REFERENCE_ORDERS)
+    if members is None and (eps.ndim or programs.consts.ndim > 1):
+        raise NotCompilable("a batched loop (one epsilon or one plan per member) is not compiled one run at a time")
+    if members is not None:
+        if eps.size not in (1, members) or (programs.consts.ndim > 1 and programs.consts.shape[0] != members):
+            raise NotCompilable(f"the loop's batch does not have {members} members")
     ops = programs.ops.copy()
-    uses_const = np.isin(ops[0::2], (CONST, POLY, TRUNC))
+    uses_const = np.isin(ops[0::2], (CONST, POLY, TRUNC, UNTIL))
     ops[1::2] = np.where(uses_const, ops[1::2] + K.F_HEADER, ops[1::2])  # constants sit after the header
-    head = 1 + len(programs.bounds)
-    used = K.N_PROGRAMS if c.law.sacrificed == "planned" else K.N_PROGRAMS - 3  # xi2_ref: the planned rule only
-    iparams = np.concatenate([[used], programs.bounds + head, ops]).astype(np.int64)
-    fparams = np.zeros(K.F_HEADER + len(programs.consts))
+    # Programs that read the time are run at every evaluation; the others are filled in once.
+    # xi2_ref and its derivatives enter the law with the planned rule only (zeros otherwise).
+    law_programs = K.N_PROGRAMS if c.law.sacrificed == "planned" else K.XI2_PROGRAM
+    codes = programs.ops[0::2]
+    varying = [p for p in range(law_programs)
+               if np.isin(codes[programs.bounds[p] // 2:programs.bounds[p + 1] // 2], (TIME, TRUNC, UNTIL)).any()]
+    iparams = np.zeros(K.I_HEADER + len(ops), dtype=np.int64)
+    iparams[0] = len(varying)
+    iparams[K.I_VARYING:K.I_VARYING + len(varying)] = varying
+    iparams[K.I_BOUNDS:K.I_HEADER] = programs.bounds + K.I_HEADER
+    iparams[K.I_HEADER:] = ops
+    rows = 1 if members is None else members
+    fparams = np.zeros((rows, K.F_HEADER + programs.consts.shape[-1]))
     g = c.gains
-    fparams[[K.F_K10, K.F_K11, K.F_K20, K.F_K21, K.F_K30, K.F_K31]] = [g.k10, g.k11, g.k20, g.k21, g.k30, g.k31]
-    fparams[K.F_REGULARISED] = 1.0 if c.law.sacrificed != "ratio" else 0.0
-    fparams[K.F_EPS] = float(eps)
-    fparams[K.F_U1_MAX] = np.inf if c.law.u1_max is None else c.law.u1_max
-    fparams[K.F_U2_MAX] = np.inf if c.law.u2_max is None else c.law.u2_max
-    fparams[K.F_HEADER:] = programs.consts
-    return fparams, iparams
+    fparams[:, [K.F_K10, K.F_K11, K.F_K20, K.F_K21, K.F_K30, K.F_K31]] = [g.k10, g.k11, g.k20, g.k21, g.k30, g.k31]
+    fparams[:, K.F_REGULARISED] = 1.0 if c.law.sacrificed != "ratio" else 0.0
+    fparams[:, K.F_EPS] = eps.reshape(-1)
+    fparams[:, K.F_U1_MAX] = np.inf if c.law.u1_max is None else c.law.u1_max
+    fparams[:, K.F_U2_MAX] = np.inf if c.law.u2_max is None else c.law.u2_max
+    fparams[:, K.F_XI2_GIVEN] = 0.0 if loop.references.xi2 is None else 1.0
+    fparams[:, K.F_HEADER:] = programs.consts
+    fparams[:, K.F_REFS_TIME] = np.nan  # no time yet: the first evaluation runs the programs
+    constant = [p for p in range(law_programs) if p not in varying]
+    for row in fparams:
+        for p in constant:
+            row[K.F_SCRATCH + p] = K.reference_value(iparams, row, p, 0.0)
+    return (fparams[0] if members is None else fparams), iparams
 
 
 def run_compiled(

@@ -17,16 +17,27 @@ from labc.compiled.kernels import F_BOUND, F_GUARD, _labc_chained
 _options = dict(cache=True, error_model="numpy")
 
 
-@numba.njit(RHS_SIGNATURE, **_options)
-def labc_chained_rhs(t, y, fp, ip, out):
-    """The chained form (1)-(3) driven by the LABC law: the same arithmetic as ``ChainedForm.rhs``."""
-    D, N, u1, u2 = _labc_chained(t, y, fp, ip)
+@numba.njit(inline="always", **_options)
+def chained_derivative(y, u1, u2, out):
+    """The chained form (1)-(3) at state ``y`` and inputs (u1, u2): the same arithmetic as ``ChainedForm.rhs``."""
     out[0] = y[3]
     out[1] = y[4]
     out[2] = y[5]
     out[3] = u1
     out[4] = u2
     out[5] = y[1] * u1
+
+
+def _labc_chained_rhs(t, y, fp, ip, out):
+    """The chained form driven by the LABC law."""
+    D, N, u1, u2 = _labc_chained(t, y, fp, ip)
+    chained_derivative(y, u1, u2, out)
+
+
+#: For DOP853 (a first-class function of the integrator's signature).
+labc_chained_rhs = numba.njit(RHS_SIGNATURE, **_options)(_labc_chained_rhs)
+#: The same function for kernels that call it directly (inlined into them).
+labc_chained_rhs_direct = numba.njit(inline="always", **_options)(_labc_chained_rhs)
 
 
 @numba.njit(CHECK_SIGNATURE, **_options)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 # Opcodes. Each instruction is a pair (opcode, argument) in the int64 program array.
-CONST, TIME, ADD, SUB, MUL, DIV, POW, NEG, POLY, TRUNC = range(10)
+CONST, TIME, ADD, SUB, MUL, DIV, POW, NEG, POLY, TRUNC, UNTIL = range(11)
 SIN, COS, TAN, EXP, LOG, SQRT, TANH, SINH, COSH, ATAN, ASIN, ACOS, ERF, ABS, ASINH, ACOSH, ATANH = range(20, 37)
 
 _UNARY = {"sin": SIN, "cos": COS, "tan": TAN, "exp": EXP, "log": LOG, "sqrt": SQRT, "tanh": TANH, "sinh": SINH,
@@ -63,11 +63,25 @@ class Program:
         self.emit(op, 0, 0)
 
     def poly(self, coefficients: np.ndarray) -> None:
-        """Horner's rule on the value on top of the stack, ascending coefficients."""
-        self.consts.append(float(len(coefficients)))
+        """Horner's rule on the value on top of the stack, ascending coefficients.
+
+        Coefficients of shape ``(B, m)`` (one polynomial per batch member) become constants
+        of one value per member: the program is the same for every member.
+        """
+        coefficients = np.asarray(coefficients, dtype=float)
+        m = coefficients.shape[-1]
+        self.consts.append(float(m))
         start = len(self.consts) - 1
-        self.consts += [float(c) for c in coefficients]
+        if coefficients.ndim == 1:
+            self.consts += [float(c) for c in coefficients]
+        else:
+            self.consts += [coefficients[:, j].copy() for j in range(m)]
         self.emit(POLY, start, 0)
+
+    def until(self, horizon: float) -> None:
+        """End the program with the value 0 when t >= horizon (a whole program that is 0 past it)."""
+        self.consts.append(float(horizon))
+        self.emit(UNTIL, len(self.consts) - 1, 0)
 
     def trunc(self, horizon: float) -> None:
         """Replace the top of the stack by 0 when t >= horizon."""
@@ -86,12 +100,11 @@ def emit_reference(prog: Program, ref, order: int) -> None:
         prog.time()
         prog.poly(ref._derivative_coefficients[order])
     elif isinstance(ref, TruncatedPolynomial):
-        if ref.coefficients.ndim != 1:
-            raise NotCompilable("a batched plan (one polynomial per member) is not compiled one run at a time")
         prog.time()
         prog.const(ref.scale)
         prog.binary(DIV)
-        prog.poly(ref._ders[order])
+        ders = ref._ders[order]
+        prog.poly(ders if ders.ndim == 1 else ders.reshape(-1, ders.shape[-1]))  # a batch: one row per member
         prog.trunc(ref.horizon)
     elif isinstance(ref, base.Sinusoid):
         scale = ref.amplitude  # amplitude omega^k, multiplied as the NumPy evaluation does
@@ -192,7 +205,7 @@ class ReferencePrograms:
         All instructions, program after program.
     bounds : ndarray of int64, shape (P + 1,)
         Program p is ``ops[bounds[p]:bounds[p + 1]]``.
-    consts : ndarray of float64
+    consts : ndarray of float64, shape (C,) or (B, C)
         The constants every program indexes.
     layout : tuple of (str, int)
         (reference name, derivative order) of each program, in order.
@@ -210,6 +223,8 @@ def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
     A reference the task does not give (xi2 when only xi1 and xi3 are) compiles to zeros;
     :class:`NotCompilable` when one cannot be compiled.
     """
+    from labc.references.planner import TruncatedPolynomial
+
     ops: list[int] = []
     consts: list[float] = []
     bounds = [0]
@@ -220,6 +235,9 @@ def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
             prog = Program(consts=consts)
             if ref is None:
                 prog.const(0.0)
+            elif isinstance(ref, TruncatedPolynomial):
+                prog.until(ref.horizon)  # the plan is over: 0, without evaluating the polynomial
+                emit_reference(prog, ref, k)
             else:
                 emit_reference(prog, ref, k)
             if prog.peak > STACK:
@@ -228,5 +246,13 @@ def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
             consts = prog.consts
             bounds.append(len(ops))
             layout.append((name, k))
+    rows = {np.shape(c)[0] for c in consts if np.ndim(c)}
+    if len(rows) > 1:
+        raise NotCompilable(f"references batched with different sizes {sorted(rows)}")
+    if rows:  # a batch: one row of constants per member
+        size = rows.pop()
+        table = np.column_stack([np.broadcast_to(np.asarray(c, dtype=np.float64), (size,)) for c in consts])
+    else:
+        table = np.array(consts if consts else [0.0], dtype=np.float64)
     return ReferencePrograms(ops=np.array(ops, dtype=np.int64), bounds=np.array(bounds, dtype=np.int64),
-                             consts=np.array(consts if consts else [0.0], dtype=np.float64), layout=tuple(layout))
+                             consts=table, layout=tuple(layout))

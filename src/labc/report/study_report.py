@@ -54,6 +54,12 @@ def table_note(result: StudyResult) -> str:
     return text
 
 
+def _engines(result: StudyResult) -> str:
+    """Which batch engine ran the variants, in words."""
+    used = sorted({rec.simulator.get("engine", "python") for rec in result.records.values()})
+    return "engine: " + ", ".join(used)
+
+
 def write_study(result: StudyResult, out_dir: str | Path, command: str,
                 formats: Sequence[str] = ("png",)) -> list[Path]:
     """Write ``study.md``, ``study.json``, ``runs.csv`` and the histograms into ``out_dir``.
@@ -111,6 +117,8 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
     sc = result.scenario
     payload = {"command": command, "scenario": sc.to_dict(), "settings": settings_dict(s),
                "samples": result.samples, "seed": result.seed, "table": result.table(),
+               "engines": {name: {k: rec.simulator.get(k) for k in ("engine", "threads", "notes") if k in rec.simulator}
+                           for name, rec in result.records.items()},
                "metadata": run_metadata({"kind": "batch", "integrator": "RK4", "step": s.step})}
     js = out / "study.json"
     js.write_text(json.dumps(payload, indent=2, default=float) + "\n", encoding="utf-8")
@@ -123,7 +131,8 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
         "",
         f"{result.samples} initial states, uniform in xi in [{s.xi_low}, {s.xi_high}], "
         f"xi_dot in [{s.xi_dot_low}, {s.xi_dot_high}] (NumPy default_rng, seed {result.seed}); gains "
-        f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with step {s.step:g} s. Converged: the run "
+        f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with step {s.step:g} s "
+        f"({_engines(result)}). Converged: the run "
         f"completed and every abs(e_i) < {s.tolerance:g} at the end "
         f"({'against the origin' if sc.task == 'positioning' else 'against the reference'}); peaks and settling "
         "times (all errors below the tolerance from then on) are over the converged runs. Singular: stopped at a "

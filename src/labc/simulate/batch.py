@@ -116,6 +116,7 @@ def run_batch(
     t_span: tuple[float, float],
     options: BatchOptions = BatchOptions(),
     progress: Callable[[int], None] | None = None,
+    engine: str = "python",
 ) -> BatchRecord:
     """Integrate B closed loops with fixed-step RK4 and summarise each.
 
@@ -131,11 +132,27 @@ def run_batch(
         Step, tolerances, bound.
     progress : callable, optional
         Called with the number of steps done since the previous call.
+    engine : {"python", "compiled"}
+        ``"compiled"``: the members in a Numba kernel on every core
+        (:func:`labc.compiled.batch.run_batch_compiled`: the same steps, rules and metrics);
+        a loop it cannot run runs here, and ``simulator["notes"]`` says why.
 
     Returns
     -------
     BatchRecord
     """
+    if engine not in ("python", "compiled"):
+        raise ValueError(f"engine: {engine!r}; use 'python' or 'compiled'")
+    notes: list[str] = []
+    if engine == "compiled":
+        from labc.compiled.programs import NotCompilable
+
+        try:
+            from labc.compiled.batch import run_batch_compiled
+
+            return run_batch_compiled(loop, initial_states, t_span, options, progress)
+        except NotCompilable as exc:
+            notes.append(f"the compiled batch engine cannot run this loop ({exc}): it ran on the python engine")
     x = np.array(initial_states, dtype=float)
     if x.ndim != 2 or x.shape[1] != loop.plant.n_states:
         raise ValueError(f"initial_states: expected shape (B, {loop.plant.n_states}), got {x.shape}")
@@ -164,11 +181,8 @@ def run_batch(
         bad = alive & (runaway(states, bound).any(axis=1) | runaway(u, bound).any(axis=1))
         names = (*plant.state_names, *plant.input_names)
         for i in np.flatnonzero(bad):
-            if history is not None and predicted is not None and _stopped_by_zero_ahead(
-                    loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options):
-                continue  # the run away is the approach to a zero of the denominator
-            status[i], stop_time[i] = Status.DIVERGED.value, t
-            quantity[i] = first_bad(names, np.concatenate([states[i], u[i]]), bound)[0]
+            _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
+                            options, t, np.concatenate([states[i], u[i]]), names)
         alive[bad] = False
 
     step = evaluate(t0, x)
@@ -219,7 +233,7 @@ def run_batch(
     return BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
                        zeros=seen, final_state=x,
                        simulator={"kind": "batch", "engine": "python", "integrator": "RK4", "step": h, "members": B,
-                                  "verdict_rtol": options.rtol, "verdict_atol": options.atol})
+                                  "verdict_rtol": options.rtol, "verdict_atol": options.atol, "notes": notes})
 
 
 def _hermite(x0: np.ndarray, f0: np.ndarray, x1: np.ndarray, f1: np.ndarray, h: float, s: float) -> np.ndarray:
@@ -288,6 +302,16 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
     status[i], stop_time[i] = Status.SINGULAR.value, z.time
     quantity[i] = loop.controller.singularity.denominator
     return True
+
+
+def _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options,
+                    t: float, values: np.ndarray, names: tuple[str, ...]) -> None:
+    """Member i's state or input ran away at ``t``: the approach to its coming zero (singular), or diverged."""
+    if history is not None and predicted is not None and _stopped_by_zero_ahead(
+            loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options):
+        return
+    status[i], stop_time[i] = Status.DIVERGED.value, t
+    quantity[i] = first_bad(names, values, options.divergence_bound)[0]
 
 
 def _sign_changes(loop, step, step_new, seen, alive, status, stop_time, quantity, t, h, x, x_new, bounded,

@@ -1,0 +1,275 @@
+"""The compiled batch engine: every member's RK4 loop in a Numba kernel, members over all cores.
+
+:func:`run_batch_compiled` takes the arguments of :func:`labc.simulate.batch.run_batch` and
+returns the same :class:`~labc.simulate.batch.BatchRecord`. Each member is integrated on
+its own (``numba.prange`` over members: the cores share the batch), with the same
+classical RK4 step as the python batch engine, the law and the plant of the compiled
+continuous engine (:mod:`labc.compiled.kernels`, :mod:`labc.compiled.loops`), and after
+every step its signals folded into its summary by the summary metrics' one row rule
+(:func:`labc.analysis.summary_core.summary_row`). No time series is kept.
+
+What is not arithmetic of a step is decided in Python by the python batch engine's own
+functions: a member whose step reaches its next predicted zero of the denominator, or
+whose state or input runs away, is handed back; the shared crossing analysis judges the
+zero (the member stops as ``singular`` or goes on with the step), and the shared
+divergence rule decides between ``diverged`` and the approach to a zero. So both batch
+engines give the same statuses, stop times and zeros, and the same metrics.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from types import SimpleNamespace
+
+import numba
+import numpy as np
+
+from labc.compiled import kernels as K
+from labc.compiled.loops import chained_derivative, labc_chained_rhs_direct
+from labc.compiled.programs import NotCompilable
+from labc.analysis.summary_core import summary_row
+
+# Member codes: what a member's loop is doing, and why it handed back.
+RUNNING, DONE, AT_ZERO, RUNAWAY, RESUME, STOPPED, START = range(7)
+
+#: The signals the kernel computes at a step end, by name (the columns of a chained-form run).
+SIGNAL_INDEX = {name: i for i, name in enumerate(
+    ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot", "u1", "u2", "D", "N", "xi2_ez",
+     "e1", "e2", "e3", "xi1_ref", "xi2_ref", "xi3_ref"))}
+_N_SIGNALS = len(SIGNAL_INDEX)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _signals(t, x, fp, ip, sig, f):
+    """The loop at a step end: its derivative into ``f`` and its signals into ``sig`` (SIGNAL_INDEX)."""
+    D, N, z, u1, u2 = K.labc_chained_signals(t, x, fp, ip)
+    chained_derivative(x, u1, u2, f)
+    for i in range(6):
+        sig[i] = x[i]
+    sig[6], sig[7], sig[8], sig[9], sig[10] = u1, u2, D, N, z
+    r = K.F_SCRATCH
+    r1, r3 = fp[r], fp[r + 5]
+    if fp[K.F_XI2_GIVEN] > 0.5:
+        r2 = K.reference_value(ip, fp, K.XI2_PROGRAM, t)
+    else:  # xi2_ref = xi3_ref'' / xi1_ref'', NaN where undefined (ChainedForm.xi2_from_flat)
+        r2 = fp[r + 7] / fp[r + 2] if fp[r + 2] != 0.0 else np.nan
+    sig[11], sig[12], sig[13] = r1 - x[0], r2 - x[1], r3 - x[2]
+    sig[14], sig[15], sig[16] = r1, r2, r3
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _runs_away(x, u0, u1, bound):
+    """The one divergence rule (labc.simulate.record.runaway): non-finite or past the bound."""
+    for i in range(x.shape[0]):
+        if not abs(x[i]) <= bound:
+            return True
+    return not (abs(u0) <= bound and abs(u1) <= bound)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _fold(acc, t, sig, row_index, row, counts, bands):
+    for j in range(row_index.shape[0]):
+        row[j] = sig[row_index[j]]
+    summary_row(acc, t, row, counts[0], counts[1], counts[2], counts[3], bands[0], bands[1], bands[2])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
+            row_index, counts, bands):
+    """Advance member ``b`` up to step ``k_end`` or until it hands back (see the module docstring)."""
+    sig = np.empty(_N_SIGNALS)
+    row = np.empty(row_index.shape[0])
+    x = X[b]
+    f = F[b]
+    c = code[b]
+    if c == START:
+        _signals(t0, x, fp[b], ip, sig, f)
+        U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
+        if _runs_away(x, sig[6], sig[7], bound):
+            code[b] = RUNAWAY
+            k_now[b] = -1  # at the start: no step to look back on
+            return
+        _fold(acc[b], t0, sig, row_index, row, counts, bands)
+        code[b] = RUNNING
+    elif c == RESUME:  # the step over a zero was judged passable: take it
+        k = k_now[b]
+        t = t0 + (k + 1) * h
+        x[:] = XN[b]
+        _signals(t, x, fp[b], ip, sig, f)
+        U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
+        if _runs_away(x, sig[6], sig[7], bound):
+            code[b] = RUNAWAY
+            return
+        _fold(acc[b], t, sig, row_index, row, counts, bands)
+        k_now[b] = k + 1
+        code[b] = RUNNING
+    if code[b] != RUNNING:
+        return
+    k1 = np.empty(6)
+    k2 = np.empty(6)
+    k3 = np.empty(6)
+    k4 = np.empty(6)
+    xs = np.empty(6)
+    fpb, ipb = fp[b], ip
+    k = k_now[b]
+    while k < k_end and k < n_steps:
+        t = t0 + k * h
+        k1[:] = f
+        for i in range(6):
+            xs[i] = x[i] + h / 2 * k1[i]
+        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k2)
+        for i in range(6):
+            xs[i] = x[i] + h / 2 * k2[i]
+        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k3)
+        for i in range(6):
+            xs[i] = x[i] + h * k3[i]
+        labc_chained_rhs_direct(t + h, xs, fpb, ipb, k4)
+        for i in range(6):
+            xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+        if k > 0:
+            H[b, 2] = H[b, 0]
+            H[b, 3] = H[b, 1]
+        H[b, 0] = x
+        H[b, 1] = k1
+        DH[b, 0] = DH[b, 1]
+        if zero_time[b] <= t + h:  # a predicted zero in (t, t + h]: the crossing analysis judges it
+            XN[b] = xs
+            k_now[b] = k
+            code[b] = AT_ZERO
+            return
+        x[:] = xs
+        _signals(t + h, x, fpb, ipb, sig, f)
+        U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
+        if _runs_away(x, sig[6], sig[7], bound):
+            k_now[b] = k
+            code[b] = RUNAWAY
+            return
+        _fold(acc[b], t + h, sig, row_index, row, counts, bands)
+        k += 1
+    k_now[b] = k
+    if k >= n_steps:
+        code[b] = DONE
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
+                    row_index, counts, bands):
+    """Every member that is running (or resuming) up to step ``k_end``, over all cores."""
+    for b in numba.prange(X.shape[0]):
+        if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
+            _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
+                    row_index, counts, bands)
+
+
+def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, float], options=None,
+                       progress: Callable[[int], None] | None = None):
+    """Integrate B closed loops with the compiled RK4 kernel and summarise each.
+
+    Same arguments and result as :func:`labc.simulate.batch.run_batch`.
+
+    Raises
+    ------
+    NotCompilable
+        The loop has no compiled form, or its zeros cannot be predicted.
+    """
+    from labc.analysis.metrics import SETTLING_FRACTION, RunSummary
+    from labc.outcome import Status
+    from labc.simulate import batch as PB
+
+    options = options or PB.BatchOptions()
+    x = np.array(initial_states, dtype=float)
+    if x.ndim != 2 or x.shape[1] != loop.plant.n_states:
+        raise ValueError(f"initial_states: expected shape (B, {loop.plant.n_states}), got {x.shape}")
+    B = x.shape[0]
+    from labc.compiled.engine import compiled_parameters
+
+    fp, ip = compiled_parameters(loop, members=B)
+    summary = RunSummary.for_loop(loop, (B,), options.tolerance)
+    missing = [n for n in summary.row_names if n not in SIGNAL_INDEX]
+    if missing:
+        raise NotCompilable(f"signals {missing} have no compiled form")
+    info = loop.controller.singularity
+    bounded = info is None or info.bounded
+    t0, t1 = float(t_span[0]), float(t_span[1])
+    n_steps = max(1, int(np.ceil((t1 - t0) / options.step - 1e-9)))
+    h = (t1 - t0) / n_steps
+    predicted = PB._member_zeros(loop, x, t0, t1)
+    if predicted is None:
+        raise NotCompilable("the zeros of the denominator are not predicted for this loop")
+    fp[:, K.F_BOUND] = options.divergence_bound
+    next_zero = np.zeros(B, dtype=int)
+    zero_time = np.array([zs[0].time if zs else np.inf for zs in predicted])
+    seen: list[list] = [[] for _ in range(B)]
+    status = np.full(B, Status.COMPLETED.value, dtype=object)
+    stop_time = np.full(B, np.nan)
+    quantity = np.full(B, None, dtype=object)
+    F, U, XN = np.zeros_like(x), np.zeros((B, 2)), np.zeros_like(x)
+    H, DH = np.zeros((B, 4, 6)), np.zeros((B, 2))
+    code = np.full(B, START, dtype=np.int64)
+    k_now = np.zeros(B, dtype=np.int64)
+    acc = summary.accumulator
+    row_index = np.array([SIGNAL_INDEX[n] for n in summary.row_names], dtype=np.int64)
+    counts = np.array(summary.counts, dtype=np.int64)
+    bands = np.array([SETTLING_FRACTION, summary.floor, summary.tolerance])
+    names = (*loop.plant.state_names, *loop.plant.input_names)
+    name = info.denominator if info is not None else "D"
+
+    def history(i: int) -> tuple:
+        k = int(k_now[i])
+        previous = (H[:, 2], H[:, 3]) if k > 0 else None
+        step = SimpleNamespace(evaluation=SimpleNamespace(signals={name: DH[:, 0]}))
+        step_new = SimpleNamespace(evaluation=SimpleNamespace(signals={name: DH[:, 1]}))
+        return (t0 + k * h, h, H[:, 0], H[:, 1], previous, step, step_new)
+
+    def hand_back() -> None:
+        """Judge the members that reached a zero or ran away, with the python batch engine's rules."""
+        for i in np.flatnonzero(code == AT_ZERO):
+            alive = np.zeros(B, dtype=bool)
+            alive[i] = True
+            PB._zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity, history(i),
+                              bounded, options)
+            if alive[i]:
+                zs = predicted[i]
+                zero_time[i] = zs[next_zero[i]].time if next_zero[i] < len(zs) else np.inf
+                code[i] = RESUME
+            else:
+                code[i] = STOPPED  # singular at the zero: the state stays the one before the step
+        for i in np.flatnonzero(code == RUNAWAY):
+            k = int(k_now[i])
+            t_bad = t0 if k < 0 else t0 + (k + 1) * h
+            PB._runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity,
+                               None if k < 0 else history(i), bounded, options, t_bad,
+                               np.concatenate([x[i], U[i]]), names)
+            code[i] = STOPPED
+
+    slices = max(1, min(200, n_steps))
+    per_slice = -(-n_steps // slices)
+    reported = 0
+    k_end = 0
+    try:
+        while np.any((code == RUNNING) | (code == START) | (code == RESUME)):
+            k_end = min(n_steps, k_end + per_slice)
+            while True:
+                advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
+                                options.divergence_bound, acc, row_index, counts, bands)
+                if not np.any((code == AT_ZERO) | (code == RUNAWAY)):
+                    break
+                hand_back()
+            if progress is not None:
+                done = k_end - reported
+                if done > 0:
+                    progress(done)
+                    reported = k_end
+    except KeyboardInterrupt:
+        running = np.isin(code, (RUNNING, START, RESUME, AT_ZERO, RUNAWAY))
+        status[running] = Status.INTERRUPTED.value
+        stop_time[running] = t0 + np.maximum(k_now[running], 0) * h
+        code[running] = STOPPED
+    if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
+        progress(n_steps - reported)
+    metrics = summary.result(status == Status.COMPLETED.value)
+    return PB.BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
+                          zeros=seen, final_state=x,
+                          simulator={"kind": "batch", "engine": "compiled", "integrator": "RK4", "step": h,
+                                     "members": B, "verdict_rtol": options.rtol, "verdict_atol": options.atol,
+                                     "threads": numba.get_num_threads(), "notes": []})

@@ -1,0 +1,96 @@
+"""The compiled batch engine against the python batch engine: statuses, stops, zeros, metrics, states."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import labc
+from labc.analysis import study as S
+from labc.simulate import closed_loop
+from labc.simulate.batch import BatchOptions, run_batch
+
+
+def _compare(a, b, rel=1e-12, abs_=1e-14):
+    """Two batch records agree: the same statuses, stop times, zeros and quantities; metrics to rounding."""
+    np.testing.assert_array_equal(a.status, b.status)
+    np.testing.assert_array_equal(a.quantity, b.quantity)
+    np.testing.assert_allclose(a.stop_time, b.stop_time, rtol=1e-12, atol=0)
+    assert [[(z.kind, z.time, z.verdict) for z in zs] for zs in a.zeros] == \
+        [[(z.kind, z.time, z.verdict) for z in zs] for zs in b.zeros]
+    assert a.summary.keys() == b.summary.keys()
+    for key in a.summary:
+        np.testing.assert_allclose(np.asarray(b.summary[key], float), np.asarray(a.summary[key], float),
+                                   rtol=rel, atol=abs_, err_msg=key)
+    np.testing.assert_allclose(b.final_state, a.final_state, rtol=rel, atol=abs_)
+
+
+@pytest.fixture(scope="module")
+def study_case():
+    sc = labc.load_scenario("study-positioning")
+    settings = S.study_settings(sc)
+    return sc, settings, S.batch_options(sc, settings)
+
+
+@pytest.mark.parametrize("variant,samples", [("paper", 24), ("damped", 40), ("planned", 8)])
+def test_study_variants_agree_with_the_python_engine(study_case, variant, samples):
+    sc, settings, options = study_case
+    states = S.sample_initial_states(settings, samples, seed=0)
+    loop = S.variant_loop(sc, settings, variant, states)
+    x0 = loop.plant.from_chained(states)
+    python = run_batch(loop, x0, (0.0, sc.duration), options, engine="python")
+    compiled = run_batch(loop, x0, (0.0, sc.duration), options, engine="compiled")
+    assert compiled.simulator["engine"] == "compiled" and python.simulator["engine"] == "python"
+    # The planned references are polynomials, evaluated by Horner's rule in the kernel and by
+    # NumPy's polyval in Python: their errors of e-9 agree to rounding (about 1e-15 absolute).
+    _compare(python, compiled, rel=1e-9 if variant != "planned" else 1e-4, abs_=1e-13)
+    statuses = set(python.status)
+    expected = {"paper": {"singular"}, "damped": {"completed", "diverged"}, "planned": {"completed"}}[variant]
+    assert statuses == expected  # the sample meets every outcome the variant has
+
+
+def test_tracking_batch_agrees_and_reports_every_step(study_case):
+    sc = labc.load_scenario("paper-tracking")
+    loop = closed_loop(sc)
+    rng = np.random.default_rng(3)
+    x0 = np.array(sc.initial_state, dtype=float) + 0.2 * rng.standard_normal((6, 6))
+    options = BatchOptions(step=0.01, rtol=sc.simulation.rtol, atol=sc.simulation.atol)
+    steps: list[int] = []
+    python = run_batch(loop, x0, (0.0, 20.0), options, engine="python")
+    compiled = run_batch(loop, x0, (0.0, 20.0), options, progress=steps.append, engine="compiled")
+    _compare(python, compiled, rel=1e-9)
+    assert sum(steps) == 2000
+
+
+def test_batch_of_one_equals_a_loop_of_single_batches(study_case):
+    sc, settings, options = study_case
+    states = S.sample_initial_states(settings, 6, seed=5)
+    loop = S.variant_loop(sc, settings, "damped", states)
+    x0 = loop.plant.from_chained(states)
+    whole = run_batch(loop, x0, (0.0, 40.0), options, engine="compiled")
+    for i in range(len(x0)):
+        one = run_batch(loop, x0[i:i + 1], (0.0, 40.0), options, engine="compiled")
+        assert one.status[0] == whole.status[i]
+        for key in whole.summary:
+            np.testing.assert_array_equal(np.asarray(one.summary[key])[0], np.asarray(whole.summary[key])[i])
+
+
+def test_a_loop_without_a_kernel_runs_on_the_python_engine_and_says_so():
+    from labc.controllers.base import Controller, Evaluation
+
+    class Zero(Controller):
+        name = "zero"
+        coordinates = "chained"
+
+        def evaluate(self, t, x, refs, memory=None):
+            x = np.asarray(x, dtype=float)
+            return Evaluation(u=np.zeros(x.shape[:-1] + (2,)))
+
+    sc = labc.load_scenario("paper-tracking")
+    loop = closed_loop(sc, controller=Zero())
+    x0 = np.tile(np.array(sc.initial_state, dtype=float), (3, 1))
+    record = run_batch(loop, x0, (0.0, 1.0), BatchOptions(step=0.01), engine="compiled")
+    assert record.simulator["engine"] == "python"
+    assert any("compiled batch engine cannot run" in n for n in record.simulator["notes"])
+    # xi1'' = u1 = 0: the state drifts at its initial rates.
+    np.testing.assert_allclose(record.final_state[:, :3], x0[:, :3] + 1.0 * x0[:, 3:], rtol=1e-12, atol=1e-12)
