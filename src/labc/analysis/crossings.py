@@ -200,22 +200,171 @@ def find_zeros(
     t = np.asarray(t, dtype=float)
     v = np.asarray(values, dtype=float)
     nz = np.broadcast_to(np.asarray(noise, dtype=float), v.shape)
-    n = len(t)
-    if n == 0:
+    if len(t) == 0:
         return []
-    finite = np.isfinite(v)
-    definite = finite & (np.abs(v) > nz)
-    sign = np.where(definite, np.sign(v), 0.0)
     if noise_func is None:
         def noise_func(s: float) -> float:
             return float(np.interp(s, t, nz))
+    along = None
+    if vector_func is not None:
+        def along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> np.ndarray:
+            return np.asarray(vector_func(times[0]), dtype=float)[None]  # one row, no padding
+
+    def noise_at(rows: np.ndarray, times: np.ndarray) -> np.ndarray:
+        return np.array([noise_func(float(s)) for s in times])
+
+    return _zeros_of_rows(t, [(np.zeros(1, dtype=int), v[None], nz[None])], lambda member: (func, noise_func),
+                          along, noise_at, hidden=func is not None)[0]
+
+
+class GridScan:
+    """What the grid alone says about R rows of samples (the first stage of :func:`find_zeros`).
+
+    For each row: which samples have a definite sign (above the rounding level), and the
+    places where a zero may be: runs of samples at rounding level, sign changes between
+    neighbouring definite samples, and (with ``hidden``) local minima of the magnitude
+    between samples of one sign (a touch, or two crossings closer than the grid). A row
+    with none of them has no zero: :func:`find_zeros` returns ``[]`` for it without
+    evaluating anything else, and so does the batched analysis (the same test decides).
+
+    Parameters
+    ----------
+    values, noise : ndarray, shape (R, n)
+        The samples of each row and their rounding level.
+    hidden : bool
+        Also look for local minima of the magnitude (when the function itself is known).
+    """
+
+    def __init__(self, values: np.ndarray, noise: np.ndarray, hidden: bool) -> None:
+        v = values
+        self.finite = np.isfinite(v)
+        mag = np.abs(v)
+        self.definite = self.finite & (mag > noise)
+        self.sign = np.where(self.definite, np.sign(v), 0.0)
+        R = v.shape[0]
+        q_row, q_col = np.nonzero(~self.definite)
+        c_row, c_col = np.nonzero(self.definite[:, :-1] & self.definite[:, 1:]
+                                  & (self.sign[:, :-1] != self.sign[:, 1:]))
+        if hidden:
+            s = self.sign[:, 1:-1]
+            h_row, h_col = np.nonzero((s != 0) & (self.sign[:, :-2] == s) & (self.sign[:, 2:] == s)
+                                      & (mag[:, 1:-1] < mag[:, :-2]) & (mag[:, 1:-1] <= mag[:, 2:]))
+            h_col = h_col + 1
+        else:
+            h_row = h_col = np.zeros(0, dtype=int)
+        edges = np.arange(R + 1)
+        self._quiet = (q_col, np.searchsorted(q_row, edges))
+        self._changes = (c_col, np.searchsorted(c_row, edges))
+        self._hidden = (h_col, np.searchsorted(h_row, edges))
+        self.any_definite = self.definite.any(axis=1) if v.shape[1] else np.zeros(R, dtype=bool)
+        #: Rows where the grid shows a candidate zero (the others have none).
+        self.busy = ((np.diff(self._quiet[1]) > 0) | (np.diff(self._changes[1]) > 0)
+                     | (np.diff(self._hidden[1]) > 0))
+
+    @staticmethod
+    def _of(pair: tuple[np.ndarray, np.ndarray], r: int) -> np.ndarray:
+        cols, offsets = pair
+        return cols[offsets[r]:offsets[r + 1]]
+
+    def quiet(self, r: int) -> np.ndarray:
+        """Indices of the samples of row r at rounding level (or not finite), ascending."""
+        return self._of(self._quiet, r)
+
+    def changes(self, r: int) -> np.ndarray:
+        """Indices a of row r where definite samples a and a + 1 differ in sign, ascending."""
+        return self._of(self._changes, r)
+
+    def hidden(self, r: int) -> np.ndarray:
+        """Indices of local minima of the magnitude of row r between samples of its sign."""
+        return self._of(self._hidden, r)
+
+
+def _zeros_of_rows(
+    t: np.ndarray,
+    chunks: Any,
+    scalar_of: Callable[[int], tuple[Callable[[float], float] | None, Callable[[float], float]]],
+    along: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray] | None,
+    noise_at: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    hidden: bool,
+) -> list[list[Zero]]:
+    """:func:`find_zeros` for many rows: the grid stage row by row, all crossings refined together.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        The grid, shared by every row.
+    chunks : iterable of (members, values, noise)
+        Rows in order: member indices (R,) and their samples and rounding levels (R, n).
+    scalar_of : callable
+        ``scalar_of(member) -> (func, noise_func)``: the function of one member and its
+        rounding level at one time (called only for a member whose grid asks for them).
+    along : callable or None
+        ``along(members, times, valid) -> values``: row r the function of ``members[r]`` at
+        ``times[r]``, as one evaluation of the times where ``valid[r]`` (the others are
+        padding). None: refine each crossing alone (Brent's method on ``func``, or the secant).
+    noise_at : callable
+        ``noise_at(members, times) -> noise``: each time's rounding level as ``noise_func`` gives it.
+    hidden : bool
+        Look for zeros between samples of one sign (needs ``func``).
+
+    Returns
+    -------
+    list of list of Zero
+        One list per row, in the order of ``chunks``.
+    """
+    out: list[list[Zero] | None] = []
+    step = _grid_step(t)  # of _merged, once for every row
+    pending: list[tuple[int, list[Zero], list[Zero]]] = []  # row, zeros from the grid, hidden zeros
+    brackets: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+    n = len(t)
+    for members, values, noise in chunks:
+        scan = GridScan(values, noise, hidden)
+        for r, member in enumerate(members):
+            member = int(member)
+            if not scan.busy[r]:
+                out.append([])  # all definite, one sign, no local minimum: no zero
+                continue
+            v, nz, sign = values[r], noise[r], scan.sign[r]
+            if not scan.any_definite[r]:
+                # At rounding level (or undefined) everywhere: one interval over the whole grid.
+                out.append([Zero("interval", float(t[0]), float(t[-1]), noise=float(np.max(nz)))])
+                continue
+            func, noise_func = scalar_of(member) if (along is None or len(scan.hidden(r))) else (None, None)
+            grid, pairs = _grid_zeros(t, v, nz, scan.finite[r], sign, scan.quiet(r), scan.changes(r),
+                                      along is not None, func, noise_func)
+            found = _hidden_zeros(t, v, nz, sign, func, noise_func, scan.hidden(r)) if hidden else []
+            if pairs:
+                ia = np.array([a for a, _ in pairs])
+                ib = np.array([b for _, b in pairs])
+                brackets.append((len(out), member, t[ia].astype(float), t[ib].astype(float),
+                                 v[ia].astype(float), v[ib].astype(float)))
+            pending.append((len(out), grid, found))
+            out.append(None)
+        del scan
+    crossings = _crossings_together(brackets, along, noise_at, float(t[0])) if brackets else {}
+    for row, grid, found in pending:
+        zeros = grid + crossings.get(row, []) + found
+        zeros.sort(key=lambda z: z.time)
+        out[row] = _merged(zeros, t, step)
+    return out  # type: ignore[return-value]
+
+
+def _grid_step(t: np.ndarray) -> float:
+    """The smallest step of the grid (1 for a single sample)."""
+    return float(np.min(np.diff(t))) if len(t) > 1 else 1.0
+
+
+def _grid_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, finite: np.ndarray, sign: np.ndarray,
+                quiet: np.ndarray, changes: np.ndarray, together: bool, refine: Callable[[float], float] | None,
+                noise_func: Callable[[float], float] | None) -> tuple[list[Zero], list[tuple[int, int]]]:
+    """The zeros the grid of one row shows: intervals, tangencies at rounding level, and crossings.
+
+    A crossing is refined at once (``together`` False) or returned as the bracketing pair
+    of sample indices, to be refined with all the others.
+    """
+    n = len(t)
     zeros: list[Zero] = []
     brackets: list[tuple[int, int]] = []
-    refine = func if vector_func is None else None
-    idx = np.flatnonzero(definite)
-    if len(idx) == 0:
-        # At rounding level (or undefined) everywhere: one interval over the whole grid.
-        return [Zero("interval", float(t[0]), float(t[-1]), noise=float(np.max(nz)))]
 
     def quiet_run(a: int, b: int) -> None:
         """Samples a..b (inclusive) are at rounding level, between definite samples (or the ends)."""
@@ -225,7 +374,7 @@ def find_zeros(
         if length >= INTERVAL_SAMPLES:
             zeros.append(Zero("interval", float(t[a]), float(t[b]), noise=float(np.max(nz[a:b + 1]))))
         elif left != 0.0 and right != 0.0 and left != right:
-            if vector_func is not None:
+            if together:
                 brackets.append((a - 1, b + 1))
             else:
                 zeros.append(_crossing(t, v, nz, a - 1, b + 1, refine, noise_func))
@@ -233,26 +382,22 @@ def find_zeros(
             k = a + int(np.argmin(np.abs(np.where(finite[a:b + 1], v[a:b + 1], 0.0))))
             zeros.append(Zero("tangency", float(t[k]), float(t[k]), noise=float(nz[k])))
 
-    if idx[0] > 0:
-        quiet_run(0, int(idx[0]) - 1)
-    a_all, b_all = idx[:-1], idx[1:]
-    interesting = (b_all > a_all + 1) | (sign[a_all] != sign[b_all])  # a quiet run, or a sign change
-    for a, b in zip(a_all[interesting], b_all[interesting]):
-        a, b = int(a), int(b)
-        if b > a + 1:
-            quiet_run(a + 1, b - 1)
-        elif vector_func is not None:
-            brackets.append((a, b))
+    # Runs of quiet samples and sign changes, in the order of the grid (they never overlap).
+    if len(quiet):
+        breaks = np.flatnonzero(np.diff(quiet) != 1)
+        starts = np.concatenate(([quiet[0]], quiet[breaks + 1]))
+        ends = np.concatenate((quiet[breaks], [quiet[-1]]))
+    else:
+        starts = ends = quiet
+    events = sorted([(int(a), int(b)) for a, b in zip(starts, ends)] + [(int(a), -1) for a in changes])
+    for a, b in events:
+        if b >= 0:
+            quiet_run(a, b)
+        elif together:
+            brackets.append((a, a + 1))
         else:
-            zeros.append(_crossing(t, v, nz, a, b, refine, noise_func))
-    if idx[-1] < n - 1:
-        quiet_run(int(idx[-1]) + 1, n - 1)
-    if brackets:
-        zeros += _crossings_together(t, v, brackets, vector_func, noise_func)
-    if func is not None:
-        zeros += _hidden_zeros(t, v, nz, sign, func, noise_func)
-    zeros.sort(key=lambda z: z.time)
-    return _merged(zeros, t)
+            zeros.append(_crossing(t, v, nz, a, a + 1, refine, noise_func))
+    return zeros, brackets
 
 
 def _crossing(t: np.ndarray, v: np.ndarray, nz: np.ndarray, a: int, b: int,
@@ -270,15 +415,28 @@ def _crossing(t: np.ndarray, v: np.ndarray, nz: np.ndarray, a: int, b: int,
     return Zero("crossing", time, time, slope=slope, noise=float(noise_func(time)))
 
 
-def _crossings_together(t: np.ndarray, v: np.ndarray, brackets: list[tuple[int, int]],
-                        vector_func: Callable[[np.ndarray], np.ndarray],
-                        noise_func: Callable[[float], float]) -> list[Zero]:
-    """Refine every bracketing pair of samples at once, by bisection on the function."""
-    ia = np.array([a for a, _ in brackets])
-    ib = np.array([b for _, b in brackets])
-    lo, hi = t[ia].astype(float), t[ib].astype(float)
-    f_lo = v[ia].astype(float)
-    slope = (v[ib] - v[ia]) / (t[ib] - t[ia])
+def _crossings_together(brackets: list[tuple[int, int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+                        along: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+                        noise_at: Callable[[np.ndarray, np.ndarray], np.ndarray],
+                        pad: float) -> dict[int, list[Zero]]:
+    """Refine every bracketing pair of samples of every row at once, by bisection on the function.
+
+    Each row is one evaluation of its own brackets, padded to the longest row with empty
+    brackets at ``pad`` that never move: a row's floats do not depend on the other rows.
+    """
+    K = max(len(b[2]) for b in brackets)
+    R = len(brackets)
+    valid = np.zeros((R, K), dtype=bool)
+    lo = np.full((R, K), pad)
+    hi = np.full((R, K), pad)
+    f_lo = np.ones((R, K))
+    slopes = []
+    for r, (_, _, ta, tb, va, vb) in enumerate(brackets):
+        k = len(ta)
+        valid[r, :k] = True
+        lo[r, :k], hi[r, :k], f_lo[r, :k] = ta, tb, va
+        slopes.append((vb - va) / (tb - ta))
+    members = np.array([b[1] for b in brackets])
     for _ in range(200):
         width = hi - lo
         todo = width > 2e-14 + 8 * EPS * np.maximum(np.abs(lo), np.abs(hi))
@@ -286,7 +444,7 @@ def _crossings_together(t: np.ndarray, v: np.ndarray, brackets: list[tuple[int, 
             break
         mid = 0.5 * (lo + hi)
         with np.errstate(all="ignore"):
-            f_mid = np.asarray(vector_func(mid), dtype=float)
+            f_mid = np.asarray(along(members, mid, valid), dtype=float)
         same = np.sign(f_mid) == np.sign(f_lo)
         move_lo = todo & same & (f_mid != 0)
         move_hi = todo & ~same
@@ -296,18 +454,27 @@ def _crossings_together(t: np.ndarray, v: np.ndarray, brackets: list[tuple[int, 
         exact = todo & (f_mid == 0)
         lo, hi = np.where(exact, mid, lo), np.where(exact, mid, hi)
     roots = 0.5 * (lo + hi)
-    return [Zero("crossing", float(r), float(r), slope=float(k), noise=float(noise_func(float(r))))
-            for r, k in zip(roots, slope)]
+    flat_members = np.repeat(members, valid.sum(axis=1))
+    noise = np.asarray(noise_at(flat_members, roots[valid]), dtype=float)
+    out: dict[int, list[Zero]] = {}
+    i = 0
+    for r, (row, *_rest) in enumerate(brackets):
+        k = len(slopes[r])
+        out[row] = [Zero("crossing", float(x), float(x), slope=float(s), noise=float(q))
+                    for x, s, q in zip(roots[r, :k], slopes[r], noise[i:i + k])]
+        i += k
+    return out
 
 
-def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray, func: Callable[[float], float],
-                  noise_func: Callable[[float], float]) -> list[Zero]:
-    """Zeros between samples of equal sign: a touch, or two crossings closer than the grid."""
+def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray,
+                  func: Callable[[float], float] | None, noise_func: Callable[[float], float] | None,
+                  candidates: np.ndarray) -> list[Zero]:
+    """Zeros between samples of equal sign: a touch, or two crossings closer than the grid.
+
+    ``candidates``: the local minima of the magnitude between samples of one sign
+    (:meth:`GridScan.hidden`).
+    """
     out: list[Zero] = []
-    s = sign[1:-1]
-    mag = np.abs(v)
-    candidates = np.flatnonzero((s != 0) & (sign[:-2] == s) & (sign[2:] == s)
-                                & (mag[1:-1] < mag[:-2]) & (mag[1:-1] <= mag[2:])) + 1
     for i in candidates:
         # A parabola through the three samples: look closer only if it reaches the rounding level.
         t0, t1, t2 = t[i - 1], t[i], t[i + 1]
@@ -337,11 +504,12 @@ def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray
     return out
 
 
-def _merged(zeros: list[Zero], t: np.ndarray) -> list[Zero]:
+def _merged(zeros: list[Zero], t: np.ndarray, step: float | None = None) -> list[Zero]:
     """Drop repeats closer than a millionth of the grid step (one zero, reported once)."""
     if len(zeros) < 2:
         return zeros
-    step = float(np.min(np.diff(t))) if len(t) > 1 else 1.0
+    if step is None:
+        step = _grid_step(t)
     out = [zeros[0]]
     for z in zeros[1:]:
         last = out[-1]
@@ -381,7 +549,11 @@ class DenominatorTrajectory:
         t = np.linspace(self.t0, self.t1, points)
         with np.errstate(all="ignore"):
             values, noise = self.parts(t)
+        scalar, scalar_noise = self.scalar_functions()
+        return find_zeros(t, values, noise, scalar, scalar_noise, vector_func=self.value)
 
+    def scalar_functions(self) -> tuple[Callable[[float], float], Callable[[float], float]]:
+        """The denominator and its rounding level at one time, as :meth:`zeros` refines them."""
         def scalar(s: float) -> float:
             with np.errstate(all="ignore"):
                 return float(self.value(np.array([s]))[0])
@@ -389,4 +561,94 @@ class DenominatorTrajectory:
         def scalar_noise(s: float) -> float:
             return float(self.noise(np.array([s]))[0])
 
-        return find_zeros(t, values, noise, scalar, scalar_noise, vector_func=self.value)
+        return scalar, scalar_noise
+
+
+@dataclass(frozen=True)
+class DenominatorTrajectories:
+    """The denominators of the B members of a batch, evaluated together.
+
+    Member i is the :class:`DenominatorTrajectory` ``member(i)``; ``grid`` and ``along``
+    evaluate many members at once and must give, row by row, the very floats that
+    member's ``parts`` gives (so that :meth:`zeros` equals ``[member(i).zeros() ...]``).
+
+    Attributes
+    ----------
+    size : int
+        Number of members B.
+    t0, t1 : float
+        Interval on which they are valid (the same for every member).
+    grid : callable
+        ``grid(members, t) -> (values, noise)``, arrays of shape (R, len(t)): row r is
+        ``member(members[r]).parts(t)``.
+    along : callable
+        ``along(members, times, valid) -> (values, noise)``, arrays of the shape of
+        ``times`` (R, K): row r is ``member(members[r]).parts(times[r][valid[r]])`` where
+        ``valid[r]`` (anything elsewhere), ``times[r]`` evaluated as one array.
+    member : callable
+        ``member(i) -> DenominatorTrajectory``.
+    chunk : int
+        Members whose grid values are held in memory at once.
+    """
+
+    size: int
+    t0: float
+    t1: float
+    grid: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+    along: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+    member: Callable[[int], DenominatorTrajectory]
+    chunk: int = 32
+
+    @classmethod
+    def of_members(cls, members: list[DenominatorTrajectory]) -> "DenominatorTrajectories":
+        """Trajectories evaluated member by member (what a controller without a batched form gives)."""
+        if not members:
+            raise ValueError("of_members needs at least one trajectory")
+
+        def grid(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            parts = [members[int(i)].parts(t) for i in rows]
+            return np.array([p[0] for p in parts], dtype=float), np.array([p[1] for p in parts], dtype=float)
+
+        def along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            values, noise = np.full(times.shape, np.nan), np.full(times.shape, np.nan)
+            for r, i in enumerate(rows):
+                values[r, valid[r]], noise[r, valid[r]] = members[int(i)].parts(times[r][valid[r]])
+            return values, noise
+
+        return cls(size=len(members), t0=members[0].t0, t1=members[0].t1, grid=grid, along=along,
+                   member=lambda i: members[i], chunk=1)
+
+    def zeros(self, points: int = SCAN_POINTS) -> list[list[Zero]]:
+        """Every zero of every member on ``[t0, t1]``: ``[member(i).zeros(points) for i ...]``, computed together.
+
+        One crossing analysis: the grid stage, the refinement and the merge of
+        :func:`find_zeros`, with each member's grid evaluated in blocks of ``chunk`` rows and
+        the crossings of all members refined by one bisection. A member whose grid shows no
+        candidate (:class:`GridScan`) has no zero and costs nothing more; only a member with a
+        local minimum to look into is refined through its own scalar function.
+        """
+        t = np.linspace(self.t0, self.t1, points)
+        cache: dict[int, tuple[Callable[[float], float], Callable[[float], float]]] = {}
+
+        def chunks():
+            for start in range(0, self.size, self.chunk):
+                rows = np.arange(start, min(start + self.chunk, self.size))
+                with np.errstate(all="ignore"):
+                    values, noise = self.grid(rows, t)
+                yield rows, np.asarray(values, dtype=float), np.broadcast_to(np.asarray(noise, dtype=float),
+                                                                            np.shape(values))
+
+        def scalar_of(i: int) -> tuple[Callable[[float], float], Callable[[float], float]]:
+            if i not in cache:
+                cache[i] = self.member(i).scalar_functions()
+            return cache[i]
+
+        def values_along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> np.ndarray:
+            with np.errstate(all="ignore"):
+                return self.along(rows, times, valid)[0]
+
+        def noise_at(rows: np.ndarray, times: np.ndarray) -> np.ndarray:
+            # Each time alone (as ``noise_func(s)`` evaluates it): a column of one-element rows.
+            return self.along(rows, times[:, None], np.ones((len(times), 1), dtype=bool))[1][:, 0]
+
+        return _zeros_of_rows(t, chunks(), scalar_of, values_along, noise_at, hidden=True)

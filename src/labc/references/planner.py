@@ -128,11 +128,40 @@ class TruncatedPolynomial(Reference):
             c = np.abs(self._ders[k]) if absolute else self._ders[k]
             batch, m = c.shape[:-1], c.shape[-1]
             cr = c.reshape(batch + tail + (m,))  # coefficients broadcast against (batch, t)
-            acc = np.array(np.broadcast_to(cr[..., m - 1], batch + t.shape))
-            for j in range(m - 2, -1, -1):  # Horner, in place
-                acc *= s
-                acc += cr[..., j]
-            out[k] = np.where(inside, acc, 0.0)
+            out[k] = _horner(cr, s, inside, batch + t.shape)
+
+    def derivative_along(self, t: ArrayLike, k: int, members: ArrayLike, absolute: bool = False) -> np.ndarray:
+        """Derivative ``k`` of member ``members[r]`` at the times ``t[r]``, for every row r at once.
+
+        Row r is the same float, element by element, as ``self.member(members[r]).derivatives(t[r], k)[k]``
+        (or its :meth:`magnitudes` with ``absolute``): the same Horner steps on the same
+        coefficients. Used to evaluate many members of a batch, each at its own times.
+
+        Parameters
+        ----------
+        t : array_like, shape (R, K)
+            Times of each row (at least one dimension: the scalar shortcut of one polynomial
+            at one time is not taken).
+        k : int
+            Derivative order, 0..4.
+        members : array_like of int, shape (R,)
+            Flat index of the member of each row.
+        absolute : bool
+            The magnitudes of the terms instead of the derivative.
+
+        Returns
+        -------
+        ndarray, shape (R, K)
+        """
+        k = _check_order(k)
+        tt = np.asarray(t, dtype=np.float64)
+        rows = np.asarray(members, dtype=int)
+        c = self._ders[k].reshape(-1, self._ders[k].shape[-1])[rows]
+        if absolute:
+            c = np.abs(c)
+        s = np.abs(tt / self.scale) if absolute else tt / self.scale
+        m = c.shape[-1]
+        return _horner(c.reshape((len(rows),) + (1,) * (tt.ndim - 1) + (m,)), s, tt < self.horizon, tt.shape)
 
     def to_sympy(self) -> sympy.Expr:
         if self.coefficients.ndim != 1:
@@ -146,6 +175,16 @@ class TruncatedPolynomial(Reference):
 
     def __repr__(self) -> str:
         return f"TruncatedPolynomial(degree {self.coefficients.shape[-1] - 1}, horizon={self.horizon:g})"
+
+
+def _horner(cr: np.ndarray, s: np.ndarray, inside: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """Horner's rule on coefficients ``cr`` (last axis, ascending) at ``s``, zero where not ``inside``."""
+    m = cr.shape[-1]
+    acc = np.array(np.broadcast_to(cr[..., m - 1], shape))
+    for j in range(m - 2, -1, -1):  # in place
+        acc *= s
+        acc += cr[..., j]
+    return np.where(inside, acc, 0.0)
 
 
 @dataclass(frozen=True)
