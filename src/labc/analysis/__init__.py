@@ -13,6 +13,7 @@ from typing import Any
 _EXPORTS = {
     "find_zeros": "crossings", "verdict": "crossings", "stops_run": "crossings", "first_stop": "crossings",
     "Zero": "crossings", "DenominatorTrajectory": "crossings",
+    "DenominatorTrajectories": "crossings",
     "error_solution": "closed_form", "pole_ordering_holds": "closed_form",
     "predict": "prediction", "Prediction": "prediction", "denominator_closed_form": "prediction",
     "gains_from_poles": "design", "gains_from_frequency": "design", "poles_from_gains": "design",

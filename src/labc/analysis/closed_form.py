@@ -125,12 +125,20 @@ def combine_solution(k0: float, k1: float, e0: float | np.ndarray, e_dot0: float
     tuple of ndarray
         ``e``, ``e'``, ``e''`` (and with ``magnitudes`` the term magnitudes of ``e`` and ``e'``).
     """
+    e, ed, edd, mag_e, mag_ed = solution_terms(k0, k1, e0, e_dot0, phi, phi_d, phi_dd)
+    return (e, ed, edd, mag_e, mag_ed) if magnitudes else (e, ed, edd)
+
+
+def solution_terms(k0, k1, e0, e_dot0, phi, phi_d, phi_dd):
+    """``e``, ``e'``, ``e''`` and the term magnitudes of ``e`` and ``e'``: arithmetic and ``np.abs`` only.
+
+    Written once for NumPy arrays (any broadcasting shapes) and for Numba, which compiles it
+    for scalars (:mod:`labc.compiled.grids`): both give the same floats.
+    """
     b = e_dot0 + k1 * e0
     e = e0 * phi_d + b * phi
     ed = e0 * phi_dd + b * phi_d
     edd = -k1 * ed - k0 * e
-    if not magnitudes:
-        return e, ed, edd
     mag_e = np.abs(e0) * np.abs(phi_d) + np.abs(b) * np.abs(phi)
     mag_ed = np.abs(e0) * np.abs(phi_dd) + np.abs(b) * np.abs(phi_d)
     return e, ed, edd, mag_e, mag_ed

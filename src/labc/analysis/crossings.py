@@ -236,47 +236,40 @@ class GridScan:
     """
 
     def __init__(self, values: np.ndarray, noise: np.ndarray, hidden: bool) -> None:
-        v = values
-        self.finite = np.isfinite(v)
-        mag = np.abs(v)
-        self.definite = self.finite & (mag > noise)
-        self.sign = np.where(self.definite, np.sign(v), 0.0)
-        R = v.shape[0]
-        q_row, q_col = np.nonzero(~self.definite)
-        c_row, c_col = np.nonzero(self.definite[:, :-1] & self.definite[:, 1:]
-                                  & (self.sign[:, :-1] != self.sign[:, 1:]))
-        if hidden:
-            s = self.sign[:, 1:-1]
-            h_row, h_col = np.nonzero((s != 0) & (self.sign[:, :-2] == s) & (self.sign[:, 2:] == s)
-                                      & (mag[:, 1:-1] < mag[:, :-2]) & (mag[:, 1:-1] <= mag[:, 2:]))
-            h_col = h_col + 1
-        else:
-            h_row = h_col = np.zeros(0, dtype=int)
-        edges = np.arange(R + 1)
-        self._quiet = (q_col, np.searchsorted(q_row, edges))
-        self._changes = (c_col, np.searchsorted(c_row, edges))
-        self._hidden = (h_col, np.searchsorted(h_row, edges))
-        self.any_definite = self.definite.any(axis=1) if v.shape[1] else np.zeros(R, dtype=bool)
+        from labc.compiled.grids import scan_rows
+
+        v = np.ascontiguousarray(values, dtype=float)
+        nz = np.ascontiguousarray(np.broadcast_to(noise, v.shape), dtype=float)
+        R, n = v.shape
+        #: Sign of each sample, 0 where it has none (int8, shape (R, n)).
+        self.sign = np.empty((R, n), dtype=np.int8)
+        self.any_definite = np.zeros(R, dtype=bool)
+        counts = np.zeros((R, 3), dtype=np.int64)
+        cap = 64
+        while True:  # room for `cap` places of each kind per row; a row with more is scanned again
+            runs = np.zeros((R, cap, 2), dtype=np.int64)
+            changes = np.zeros((R, cap), dtype=np.int64)
+            minima = np.zeros((R, cap), dtype=np.int64)
+            scan_rows(v, nz, hidden, self.sign, runs, changes, minima, counts, self.any_definite)
+            if counts.max(initial=0) <= cap:
+                break
+            cap = int(counts.max())
+        self._runs, self._changes, self._minima, self._counts = runs, changes, minima, counts
         #: Rows where the grid shows a candidate zero (the others have none).
-        self.busy = ((np.diff(self._quiet[1]) > 0) | (np.diff(self._changes[1]) > 0)
-                     | (np.diff(self._hidden[1]) > 0))
+        self.busy = counts.sum(axis=1) > 0
 
-    @staticmethod
-    def _of(pair: tuple[np.ndarray, np.ndarray], r: int) -> np.ndarray:
-        cols, offsets = pair
-        return cols[offsets[r]:offsets[r + 1]]
-
-    def quiet(self, r: int) -> np.ndarray:
-        """Indices of the samples of row r at rounding level (or not finite), ascending."""
-        return self._of(self._quiet, r)
+    def runs(self, r: int) -> tuple[np.ndarray, np.ndarray]:
+        """First and last indices of the runs of samples of row r without a definite sign, ascending."""
+        k = self._runs[r, :self._counts[r, 0]]
+        return k[:, 0], k[:, 1]
 
     def changes(self, r: int) -> np.ndarray:
         """Indices a of row r where definite samples a and a + 1 differ in sign, ascending."""
-        return self._of(self._changes, r)
+        return self._changes[r, :self._counts[r, 1]]
 
     def hidden(self, r: int) -> np.ndarray:
         """Indices of local minima of the magnitude of row r between samples of its sign."""
-        return self._of(self._hidden, r)
+        return self._minima[r, :self._counts[r, 2]]
 
 
 def _zeros_of_rows(
@@ -330,8 +323,8 @@ def _zeros_of_rows(
                 out.append([Zero("interval", float(t[0]), float(t[-1]), noise=float(np.max(nz)))])
                 continue
             func, noise_func = scalar_of(member) if (along is None or len(scan.hidden(r))) else (None, None)
-            grid, pairs = _grid_zeros(t, v, nz, scan.finite[r], sign, scan.quiet(r), scan.changes(r),
-                                      along is not None, func, noise_func)
+            grid, pairs = _grid_zeros(t, v, nz, sign, scan.runs(r), scan.changes(r), along is not None, func,
+                                      noise_func)
             found = _hidden_zeros(t, v, nz, sign, func, noise_func, scan.hidden(r)) if hidden else []
             if pairs:
                 ia = np.array([a for a, _ in pairs])
@@ -354,8 +347,9 @@ def _grid_step(t: np.ndarray) -> float:
     return float(np.min(np.diff(t))) if len(t) > 1 else 1.0
 
 
-def _grid_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, finite: np.ndarray, sign: np.ndarray,
-                quiet: np.ndarray, changes: np.ndarray, together: bool, refine: Callable[[float], float] | None,
+def _grid_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray,
+                runs: tuple[np.ndarray, np.ndarray], changes: np.ndarray, together: bool,
+                refine: Callable[[float], float] | None,
                 noise_func: Callable[[float], float] | None) -> tuple[list[Zero], list[tuple[int, int]]]:
     """The zeros the grid of one row shows: intervals, tangencies at rounding level, and crossings.
 
@@ -368,28 +362,23 @@ def _grid_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, finite: np.ndarray
 
     def quiet_run(a: int, b: int) -> None:
         """Samples a..b (inclusive) are at rounding level, between definite samples (or the ends)."""
-        left = sign[a - 1] if a > 0 else 0.0
-        right = sign[b + 1] if b + 1 < n else 0.0
+        left = sign[a - 1] if a > 0 else 0
+        right = sign[b + 1] if b + 1 < n else 0
         length = b - a + 1
         if length >= INTERVAL_SAMPLES:
             zeros.append(Zero("interval", float(t[a]), float(t[b]), noise=float(np.max(nz[a:b + 1]))))
-        elif left != 0.0 and right != 0.0 and left != right:
+        elif left != 0 and right != 0 and left != right:
             if together:
                 brackets.append((a - 1, b + 1))
             else:
                 zeros.append(_crossing(t, v, nz, a - 1, b + 1, refine, noise_func))
         else:
-            k = a + int(np.argmin(np.abs(np.where(finite[a:b + 1], v[a:b + 1], 0.0))))
+            run = v[a:b + 1]
+            k = a + int(np.argmin(np.abs(np.where(np.isfinite(run), run, 0.0))))
             zeros.append(Zero("tangency", float(t[k]), float(t[k]), noise=float(nz[k])))
 
     # Runs of quiet samples and sign changes, in the order of the grid (they never overlap).
-    if len(quiet):
-        breaks = np.flatnonzero(np.diff(quiet) != 1)
-        starts = np.concatenate(([quiet[0]], quiet[breaks + 1]))
-        ends = np.concatenate((quiet[breaks], [quiet[-1]]))
-    else:
-        starts = ends = quiet
-    events = sorted([(int(a), int(b)) for a, b in zip(starts, ends)] + [(int(a), -1) for a in changes])
+    events = sorted([(int(a), int(b)) for a, b in zip(*runs)] + [(int(a), -1) for a in changes])
     for a, b in events:
         if b >= 0:
             quiet_run(a, b)
@@ -478,7 +467,8 @@ def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray
     for i in candidates:
         # A parabola through the three samples: look closer only if it reaches the rounding level.
         t0, t1, t2 = t[i - 1], t[i], t[i + 1]
-        y0, y1, y2 = sign[i] * v[i - 1], sign[i] * v[i], sign[i] * v[i + 1]
+        si = np.float64(sign[i])  # the sign as the float it multiplies (exact)
+        y0, y1, y2 = si * v[i - 1], si * v[i], si * v[i + 1]
         denom = (t0 - t1) * (t0 - t2) * (t1 - t2)
         A = (t2 * (y1 - y0) + t1 * (y0 - y2) + t0 * (y2 - y1)) / denom
         if not A > 0:

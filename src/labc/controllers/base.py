@@ -165,6 +165,36 @@ class Controller(ABC):
         """
         return None
 
+    def denominator_trajectories(self, references: Any, t0: float, x0: np.ndarray, t1: float) -> Any:
+        """The denominators of the members of a batch from ``(t0, x0[i])``, evaluated together.
+
+        Parameters
+        ----------
+        references : References
+            The batch's references (``references.member(i)`` those of member i).
+        t0, t1 : float
+            Interval, shared by every member.
+        x0 : ndarray, shape (B, n)
+            Initial states in the controller's coordinates.
+
+        Returns
+        -------
+        DenominatorTrajectories or None
+            Its ``zeros()`` equals ``[denominator_trajectory(references.member(i), t0, x0[i],
+            t1).zeros() for i ...]``. The default evaluates member by member (None when a
+            member's denominator is not known before simulating); override it with a form
+            that evaluates all members at once (LABC does).
+        """
+        from labc.analysis.crossings import DenominatorTrajectories
+
+        members = []
+        for i in range(np.shape(x0)[0]):
+            trajectory = self.denominator_trajectory(references.member(i), t0, x0[i], t1)
+            if trajectory is None:
+                return None
+            members.append(trajectory)
+        return DenominatorTrajectories.of_members(members) if members else None
+
     def numerator_error(self, t: float | np.ndarray, x: np.ndarray, refs: Mapping[str, np.ndarray | None],
                         rtol: float, atol: float) -> np.ndarray:
         """Error of the numerator at ``(t, x)`` (any batch shape) for a run at tolerances ``rtol``, ``atol``.

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from labc.analysis.crossings import EPS, ERROR_FACTOR
 from labc.controllers.base import Controller, Evaluation, SingularityInfo, register_controller
 from labc.controllers.labc_core import labc_core, second_input_core
 
@@ -301,6 +302,22 @@ def labc_control(
     )
 
 
+def denominator_terms(ref_dd, ref_dd_magnitude, e, e_dot, e_magnitude, e_dot_magnitude, k10, k11):
+    """D = xi1_ref'' + k11 e1' + k10 e1 and its rounding level, from the closed-form error (19).
+
+    Arithmetic only: the same function on NumPy arrays (member by member, or many members
+    broadcast) and compiled by Numba for scalars (:mod:`labc.compiled.grids`).
+
+    Returns
+    -------
+    tuple
+        ``(D, noise)``, noise ``ERROR_FACTOR * EPS`` times the magnitude of D's terms.
+    """
+    D = ref_dd + k11 * e_dot + k10 * e
+    mag = ref_dd_magnitude + k11 * e_dot_magnitude + k10 * e_magnitude
+    return D, ERROR_FACTOR * EPS * mag
+
+
 #: How a digital LABC controller obtains xi2_ez' and xi2_ez''.
 DERIVATIVE_MODES: tuple[str, ...] = ("exact", "backward")
 
@@ -397,9 +414,8 @@ class LabcController(Controller):
                 t = np.asarray(t, dtype=float)
                 e = error_solution(g.k10, g.k11, e0, ed0, t, t0, magnitudes=True)
                 r = ref1.derivatives(t, 2)
-                D = r[2] + g.k11 * e[1] + g.k10 * e[0]
-                mag = ref1.magnitudes(t, 2, values=r)[2] + g.k11 * e[4] + g.k10 * e[3]
-                return D, ERROR_FACTOR * EPS * mag
+                return denominator_terms(r[2], ref1.magnitudes(t, 2, values=r)[2], e[0], e[1], e[3], e[4],
+                                         g.k10, g.k11)
         else:
             U1 = self.law.u1_max
 
@@ -422,6 +438,84 @@ class LabcController(Controller):
                 return D, ERROR_FACTOR * (EPS + 1e-12) * mag
 
         return DenominatorTrajectory(parts=parts, t0=t0, t1=t1)
+
+    def denominator_trajectories(self, references: Any, t0: float, x0: np.ndarray, t1: float) -> Any:
+        """D of every member of a batch at once: the closed form (19) broadcast over the members.
+
+        Member i's values are, float for float, those of :meth:`denominator_trajectory` of
+        ``references.member(i)`` and ``x0[i]``: the fundamental solution of (19) is shared by
+        all members on the scan grid; each member only combines it with its own initial
+        error, and evaluating several members at their own times picks, row by row, the form
+        of the closed form that member's own evaluation would pick. With a limit on u1 (an
+        integrated subsystem per member) or references batched in a way this does not know,
+        the members are evaluated one by one (the default).
+        """
+        from labc.analysis.closed_form import fundamental_solution, nearly_repeated, solution_terms
+        from labc.analysis.crossings import DenominatorTrajectories
+
+        x0 = np.asarray(x0, dtype=float)
+        ref1 = references.xi1
+        batched = getattr(ref1, "batch_shape", ()) != ()
+        B = x0.shape[0] if x0.ndim == 2 else 0
+        if (self.law.u1_max is not None or B == 0
+                or (batched and not (hasattr(ref1, "derivative_along") and int(np.prod(ref1.batch_shape)) == B))):
+            return super().denominator_trajectories(references, t0, x0, t1)
+        g = self.gains
+        r0 = ref1.derivatives(t0, 1)
+        e0 = np.asarray(r0[0] - x0[:, 0], dtype=float)  # as float(r0[0] - x0[0]) member by member
+        ed0 = np.asarray(r0[1] - x0[:, 3], dtype=float)
+        grid_cache: dict[str, Any] = {}
+
+        def reference_terms(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """xi1_ref'' and the magnitude of its terms, row r for member rows[r] at t[r]."""
+            if not batched:
+                r = ref1.derivatives(t, 2)
+                return r[2], ref1.magnitudes(t, 2, values=r)[2]
+            return ref1.derivative_along(t, 2, rows), ref1.derivative_along(t, 2, rows, absolute=True)
+
+        def combine(rows, fundamental, r2, m2) -> tuple[np.ndarray, np.ndarray]:
+            e, ed, _, mag_e, mag_ed = solution_terms(g.k10, g.k11, e0[rows, None], ed0[rows, None], *fundamental)
+            return denominator_terms(r2, m2, e, ed, mag_e, mag_ed, g.k10, g.k11)
+
+        def grid(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            from labc.compiled.grids import labc_denominator_grid
+
+            t = np.asarray(t, dtype=float)
+            if grid_cache.get("t") is not t:  # the fundamental solution (and shared references) once per grid
+                grid_cache.clear()
+                grid_cache["t"] = t
+                grid_cache["phi"] = tuple(np.ascontiguousarray(p, dtype=float) for p in
+                                          fundamental_solution(g.k10, g.k11, t.reshape(-1) - t0))
+                if not batched:
+                    grid_cache["refs"] = tuple(np.ascontiguousarray(np.broadcast_to(p, t.shape)[None], dtype=float)
+                                               for p in reference_terms(rows, t))
+            if batched:
+                r2, m2 = (np.ascontiguousarray(p, dtype=float)
+                          for p in reference_terms(rows, np.broadcast_to(t, (len(rows), len(t)))))
+            else:
+                r2, m2 = grid_cache["refs"]
+            values, noise = np.empty((len(rows), len(t))), np.empty((len(rows), len(t)))
+            # One pass per member, the arithmetic of `combine` compiled (the same floats).
+            labc_denominator_grid(*grid_cache["phi"], r2, m2, e0[rows], ed0[rows], g.k10, g.k11, values, noise)
+            return values, noise
+
+        def along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            times = np.asarray(times, dtype=float)
+            s = times - t0
+            # The form of the closed form depends on the times evaluated together: row by row.
+            span = np.max(np.abs(s), axis=1, where=valid, initial=0.0)
+            repeated = np.asarray(nearly_repeated(g.k10, g.k11, span), dtype=bool)
+            phi = [np.empty_like(s) for _ in range(3)]
+            for flag in np.unique(repeated):
+                pick = repeated == flag
+                part = fundamental_solution(g.k10, g.k11, s if pick.all() else s[pick], repeated=bool(flag))
+                for out, value in zip(phi, part):
+                    out[pick] = value
+            return combine(rows, phi, *reference_terms(rows, times))
+
+        return DenominatorTrajectories(
+            size=B, t0=t0, t1=t1, grid=grid, along=along,
+            member=lambda i: self.denominator_trajectory(references.member(i), t0, x0[i], t1), chunk=8)
 
     def numerator_error(self, t, x, refs, rtol: float, atol: float) -> np.ndarray:
         """Error of N = xi3_ref'' + k31 e3' + k30 e3: rounding of its terms and the run's tolerance on xi3, xi3'.

@@ -99,15 +99,15 @@ class BatchRecord:
 
 
 def _member_zeros(loop: ClosedLoop, X0: np.ndarray, t0: float, t1: float) -> list[list[Zero]] | None:
-    """The zeros of the denominator for each member, from the shared crossing analysis (None: not predictable)."""
-    c = loop.controller
-    out: list[list[Zero]] = []
-    for i in range(X0.shape[0]):
-        trajectory = c.denominator_trajectory(loop.references.member(i), t0, loop.controller_state(X0[i]), t1)
-        if trajectory is None:
-            return None
-        out.append(trajectory.zeros())
-    return out
+    """The zeros of the denominator for each member, from the shared crossing analysis (None: not predictable).
+
+    All members at once (:meth:`~labc.controllers.base.Controller.denominator_trajectories`):
+    the same zeros as each member's own ``denominator_trajectory(...).zeros()``.
+    """
+    if X0.shape[0] == 0:
+        return []
+    trajectories = loop.controller.denominator_trajectories(loop.references, t0, loop.controller_state(X0), t1)
+    return None if trajectories is None else trajectories.zeros()
 
 
 def run_batch(

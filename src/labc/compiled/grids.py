@@ -1,0 +1,105 @@
+"""Kernels over grids of samples: the crossing analysis's scan of many rows, and LABC's D on a grid.
+
+Both are compiled once and cached on disk. :func:`scan_rows` is the first stage of the one
+crossing analysis (:class:`labc.analysis.crossings.GridScan` calls it for a single function
+and for a whole batch alike). :func:`labc_denominator_grid` evaluates the closed-form D of
+many members on one grid with the python path's own arithmetic
+(:func:`labc.analysis.closed_form.solution_terms` and
+:func:`labc.controllers.labc.denominator_terms`, compiled for scalars): the same floats,
+without the memory traffic of a dozen NumPy passes over every member's grid.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from labc.analysis.closed_form import solution_terms
+from labc.controllers.labc import denominator_terms
+
+_jit = numba.njit(cache=True, error_model="numpy")
+_solution_terms = _jit(solution_terms)
+_denominator_terms = _jit(denominator_terms)
+
+
+@_jit
+def scan_rows(values, noise, hidden, sign, runs, changes, minima, counts, any_definite):
+    """Classify the samples of each row and list where a zero may be.
+
+    A sample is *definite* when finite and above its rounding level; ``sign`` gets its sign
+    (0 when not definite). Per row r: ``runs[r, k] = (first, last)`` of the k-th run of
+    samples that are not definite; ``changes[r, k] = a`` where definite samples a and a + 1
+    differ in sign; with ``hidden``, ``minima[r, k] = i`` where samples i - 1, i, i + 1 share
+    a non-zero sign and the magnitude has a local minimum at i (strictly below i - 1, not
+    above i + 1). ``counts[r] = (runs, changes, minima)`` are the numbers found: entries
+    past the capacity of the arrays are counted but not written (the caller asks again
+    with room for them).
+    """
+    R, n = values.shape
+    cap_runs, cap_changes, cap_minima = runs.shape[1], changes.shape[1], minima.shape[1]
+    definite = np.empty(n, dtype=np.bool_)
+    for r in range(R):
+        v, nz, sg = values[r], noise[r], sign[r]
+        found = False
+        for i in range(n):  # branch-free, so that it vectorises
+            m = np.abs(v[i])
+            d = (m < np.inf) & (m > nz[i])  # finite and above the rounding level
+            definite[i] = d
+            sg[i] = d * ((v[i] > 0) * np.int8(1) - (v[i] < 0) * np.int8(1))
+            found |= d
+        n_runs = 0
+        n_changes = 0
+        in_run = False
+        for i in range(n):
+            if definite[i]:
+                if in_run:
+                    if n_runs < cap_runs:
+                        runs[r, n_runs, 1] = i - 1
+                    n_runs += 1
+                    in_run = False
+                elif i > 0 and sg[i] != sg[i - 1]:
+                    if n_changes < cap_changes:
+                        changes[r, n_changes] = i - 1
+                    n_changes += 1
+            elif not in_run:
+                if n_runs < cap_runs:
+                    runs[r, n_runs, 0] = i
+                in_run = True
+        if in_run:
+            if n_runs < cap_runs:
+                runs[r, n_runs, 1] = n - 1
+            n_runs += 1
+        n_minima = 0
+        if hidden:
+            for i in range(1, n - 1):
+                s = sg[i]
+                if s != 0 and sg[i - 1] == s and sg[i + 1] == s:
+                    m = np.abs(v[i])
+                    if m < np.abs(v[i - 1]) and m <= np.abs(v[i + 1]):
+                        if n_minima < cap_minima:
+                            minima[r, n_minima] = i
+                        n_minima += 1
+        counts[r, 0] = n_runs
+        counts[r, 1] = n_changes
+        counts[r, 2] = n_minima
+        any_definite[r] = found
+
+
+@_jit
+def labc_denominator_grid(phi, phi_d, phi_dd, ref_dd, ref_dd_magnitude, e0, e_dot0, k10, k11, values, noise):
+    """LABC's D and its rounding level for R members on one grid.
+
+    ``phi, phi_d, phi_dd``: the fundamental solution of (19) on the grid (n,);
+    ``ref_dd, ref_dd_magnitude``: xi1_ref'' and its term magnitudes, shape (1, n) when the
+    references are shared, (R, n) otherwise; ``e0, e_dot0``: each member's initial xi1 error.
+    Writes ``values`` and ``noise``, shape (R, n).
+    """
+    R, n = values.shape
+    shared = ref_dd.shape[0] == 1
+    for r in range(R):
+        q = 0 if shared else r
+        a, b = e0[r], e_dot0[r]
+        rd, rm, out, out_noise = ref_dd[q], ref_dd_magnitude[q], values[r], noise[r]
+        for i in range(n):
+            e, ed, _, mag_e, mag_ed = _solution_terms(k10, k11, a, b, phi[i], phi_d[i], phi_dd[i])
+            out[i], out_noise[i] = _denominator_terms(rd[i], rm[i], e, ed, mag_e, mag_ed, k10, k11)
