@@ -159,9 +159,21 @@ class TruncatedPolynomial(Reference):
         c = self._ders[k].reshape(-1, self._ders[k].shape[-1])[rows]
         if absolute:
             c = np.abs(c)
-        s = np.abs(tt / self.scale) if absolute else tt / self.scale
         m = c.shape[-1]
-        return _horner(c.reshape((len(rows),) + (1,) * (tt.ndim - 1) + (m,)), s, tt < self.horizon, tt.shape)
+        cr = c.reshape((len(rows),) + (1,) * (tt.ndim - 1) + (m,))
+        inside = tt < self.horizon
+        if tt.ndim == 2 and not inside.all():
+            # Zero from the horizon on: Horner only on the columns where some row is before it
+            # (elementwise, so the values there are the same floats).
+            out = np.zeros(tt.shape)
+            cols = np.flatnonzero(inside.any(axis=0))
+            if len(cols):
+                ts = tt[:, cols]
+                s = np.abs(ts / self.scale) if absolute else ts / self.scale
+                out[:, cols] = _horner(cr, s, inside[:, cols], ts.shape)
+            return out
+        s = np.abs(tt / self.scale) if absolute else tt / self.scale
+        return _horner(cr, s, inside, tt.shape)
 
     def to_sympy(self) -> sympy.Expr:
         if self.coefficients.ndim != 1:
