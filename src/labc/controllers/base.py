@@ -155,6 +155,13 @@ class Controller(ABC):
         """This controller with ``abs(u_i) <= limits[u_i]`` (default: :class:`InputLimits`)."""
         return InputLimits(self, limits)
 
+    def members(self, indices: np.ndarray) -> "Controller":
+        """The controller of the batch members ``indices``, in that order, when its parameters are batched.
+
+        The default (parameters shared by every member) is the controller itself.
+        """
+        return self
+
     # -- singularity analysis (optional; used when ``singularity`` is set) ---------------
     def denominator_trajectory(self, references: Any, t0: float, x0: np.ndarray, t1: float) -> Any:
         """The denominator along the closed loop from ``(t0, x0)``, known before simulating.
@@ -265,6 +272,9 @@ class InputLimits(Controller):
 
     def describe(self) -> dict[str, Any]:
         return {**self.inner.describe(), "input_limits": dict(self.limits)}
+
+    def members(self, indices: np.ndarray) -> Controller:
+        return InputLimits(self.inner.members(indices), self.limits)
 
     def structurally_removable(self, references: Any) -> bool:
         return self.inner.structurally_removable(references)

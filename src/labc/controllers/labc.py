@@ -544,6 +544,14 @@ class LabcController(Controller):
         return {**super().describe(), "gains": self.gains.as_dict(), "law": law, "derivatives": self.derivatives,
                 "sample_time": self.sample_time}
 
+    def members(self, indices: np.ndarray) -> "LabcController":
+        """The law of the batch members ``indices`` (one epsilon per member: a plan's, for instance)."""
+        eps = np.asarray(self.law.epsilon, dtype=float)
+        if eps.ndim == 0:
+            return self
+        law = replace(self.law, epsilon=eps.reshape(-1)[np.asarray(indices, dtype=int)])
+        return LabcController(self.gains, law, self.derivatives, self.sample_time)
+
     def with_input_limits(self, limits: Mapping[str, float]) -> "LabcController":
         """The same law with input limits inside it, so the exact derivatives know about saturation."""
         unknown = [k for k in limits if k not in self.input_names]

@@ -82,6 +82,31 @@ class References:
             out[name] = None if ref is None else ref.derivatives(t, order)
         return out
 
+    def evaluate_members(self, t: np.ndarray, orders: Mapping[str, int],
+                         members: np.ndarray) -> dict[str, np.ndarray | None]:
+        """Like :meth:`evaluate`, row r for member ``members[r]`` of a batch at its own time ``t[r]``.
+
+        Returns
+        -------
+        dict of str to ndarray
+            Shape ``(order + 1, R)`` each: the same floats as ``self.member(members[r])``
+            evaluated at ``t[r]``.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        members = np.asarray(members, dtype=int).reshape(-1)
+        out: dict[str, np.ndarray | None] = {}
+        for name, order in orders.items():
+            ref = self.get(name)
+            if ref is None:
+                out[name] = None
+            elif getattr(ref, "batch_shape", ()) == ():  # shared by every member
+                out[name] = ref.derivatives(t, order)
+            elif hasattr(ref, "derivative_along"):
+                out[name] = np.stack([ref.derivative_along(t[:, None], k, members)[:, 0] for k in range(order + 1)])
+            else:
+                out[name] = np.stack([ref.member(int(i)).derivatives(ti, order) for i, ti in zip(members, t)], axis=-1)
+        return out
+
     def values(self, t: float | np.ndarray) -> dict[str, np.ndarray]:
         """xi1_ref, xi2_ref, xi3_ref at ``t``; a missing xi2_ref is xi3_ref''/xi1_ref'' (NaN where undefined)."""
         from labc.plants.chained_form import ChainedForm

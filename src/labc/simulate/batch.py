@@ -27,7 +27,7 @@ from labc.analysis.crossings import Zero, approach_window, may_stop_run, stops_r
 from labc.analysis.metrics import TOLERANCE, RunSummary
 from labc.outcome import Status
 from labc.simulate.loop import ClosedLoop
-from labc.simulate.record import DIVERGENCE_BOUND, first_bad, judge, rounding, runaway
+from labc.simulate.record import DIVERGENCE_BOUND, first_bad, judge, judge_many, rounding, runaway
 
 #: Default RK4 step of the batch engine, seconds.
 DEFAULT_BATCH_STEP = 0.01
@@ -243,6 +243,12 @@ def _hermite(x0: np.ndarray, f0: np.ndarray, x1: np.ndarray, f1: np.ndarray, h: 
     return h00 * x0 + h10 * h * f0 + h01 * x1 + h11 * h * f1
 
 
+def _step_start(history: tuple, i: int) -> float:
+    """When member i's step began (``history[0]``: one time for the batch, or one per member)."""
+    t = history[0]
+    return float(t[i]) if np.ndim(t) else float(t)
+
+
 def _state_at(i: int, tc: float, history: tuple) -> np.ndarray:
     """Member i's state at ``tc`` within the coming step, from the two step ends before it.
 
@@ -250,40 +256,52 @@ def _state_at(i: int, tc: float, history: tuple) -> np.ndarray:
     step ends (values and derivatives) is extended to ``tc`` instead (a first-order Taylor
     step on the very first step).
     """
-    t, h, x, k1, previous = history[:5]
+    h, x, k1, previous = history[1:5]
+    t = _step_start(history, i)
     if previous is None:
         return x[i] + (tc - t) * k1[i]
     x_prev, f_prev = previous
     return _hermite(x_prev[i], f_prev[i], x[i], k1[i], h, 1.0 + (tc - t) / h)
 
 
-def _judge_member(loop, z: Zero, i: int, history: tuple, options) -> Zero:
-    t = history[0]
-    return judge(loop, z, max(z.time, t), _state_at(i, z.time, history), options.rtol, options.atol,
-                 references=loop.references.member(i))
+def _judge_members(loop, zeros: list[Zero], members: list[int], history: tuple, options) -> list[Zero]:
+    """Member ``members[r]``'s zero ``zeros[r]``, judged with its state there, all rows at once."""
+    times = np.array([max(z.time, _step_start(history, i)) for z, i in zip(zeros, members)])
+    states = np.array([_state_at(i, z.time, history) for z, i in zip(zeros, members)])
+    return judge_many(loop, zeros, times, states, options.rtol, options.atol, members=np.asarray(members))
 
 
 def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity, history, bounded,
                    options) -> None:
-    """Judge the predicted zeros each member passes in (t, t + h]; stop members that cannot pass one."""
-    t, h = history[0], history[1]
-    for i in np.flatnonzero(alive):
-        zeros = predicted[i]
-        while next_zero[i] < len(zeros) and zeros[next_zero[i]].time <= t + h:
-            z = _judge_member(loop, zeros[next_zero[i]], i, history, options)
+    """Judge the predicted zeros each member passes in its step (t, t + h]; stop members that cannot pass one.
+
+    The members are judged together, a zero each, until none has another zero in its step.
+    """
+    h = history[1]
+    pending = list(np.flatnonzero(alive))
+    while pending:
+        rows = [i for i in pending
+                if next_zero[i] < len(predicted[i]) and predicted[i][next_zero[i]].time <= _step_start(history, i) + h]
+        if not rows:
+            return
+        judged = _judge_members(loop, [predicted[i][next_zero[i]] for i in rows], rows, history, options)
+        pending = []
+        for i, z in zip(rows, judged):
             next_zero[i] += 1
             seen[i].append(z)
             if stops_run(z, bounded):
                 alive[i] = False
                 status[i], stop_time[i] = Status.SINGULAR.value, z.time
                 quantity[i] = loop.controller.singularity.denominator
-                break
+            else:
+                pending.append(i)
 
 
 def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
                            options) -> bool:
     """A member whose state ran away next to its coming zero stops there if the zero may stop a run."""
-    t, h, step, step_new = history[0], history[1], history[5], history[6]
+    h, step, step_new = history[1], history[5], history[6]
+    t = _step_start(history, i)
     zeros = predicted[i]
     name = loop.controller.singularity.denominator
     d0 = float(np.asarray(step.evaluation.signals[name])[i])
@@ -294,7 +312,7 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
         slope = (d1 - d0) / h
     if next_zero[i] >= len(zeros) or zeros[next_zero[i]].time > t + h + approach_window(d1, slope, 2 * h):
         return False
-    z = _judge_member(loop, zeros[next_zero[i]], i, history, options)
+    z = _judge_members(loop, [zeros[next_zero[i]]], [i], history, options)[0]
     if not may_stop_run(z, bounded):
         return False
     next_zero[i] += 1

@@ -139,15 +139,31 @@ def judge(loop: Any, zero: Zero, t: float, x: np.ndarray, rtol: float, atol: flo
     references : References, optional
         The references of this member of a batch (default: the loop's).
     """
+    return judge_many(loop, [zero], np.array([t], dtype=float), np.asarray(x, dtype=float)[None, :], rtol, atol,
+                      references=references)[0]
+
+
+def judge_many(loop: Any, zeros: list[Zero], times: np.ndarray, states: np.ndarray, rtol: float, atol: float,
+               members: np.ndarray | None = None, references: Any = None) -> list[Zero]:
+    """Judge several zeros at once: zero r with the numerator at ``(times[r], states[r])``.
+
+    ``members[r]``, when given, is the batch member (of the references) row r belongs to;
+    otherwise the references are shared. ``references`` replaces the loop's. This is the
+    computation of :func:`judge`, on arrays.
+    """
     info = loop.controller.singularity
     refs_obj = loop.references if references is None else references
-    refs = refs_obj.evaluate(t, loop.controller.reference_orders)
-    xc = loop.controller_state(x)
+    t = np.asarray(times, dtype=float).reshape(-1)
+    orders = loop.controller.reference_orders
+    refs = refs_obj.evaluate(t, orders) if members is None else refs_obj.evaluate_members(t, orders, members)
+    xc = loop.controller_state(np.asarray(states, dtype=float))
+    controller = loop.controller if members is None else loop.controller.members(members)
     with np.errstate(all="ignore"):
-        ev = loop.controller.evaluate(t, xc, refs)
-        num = float(np.asarray(ev.signals[info.numerator]).reshape(-1)[0])
-        err = float(np.asarray(loop.controller.numerator_error(t, xc, refs, rtol, atol)).reshape(-1)[0])
-    return zero.judged(num, err, loop.controller.structurally_removable(refs_obj))
+        ev = controller.evaluate(t, xc, refs)
+        num = np.broadcast_to(np.asarray(ev.signals[info.numerator], dtype=float), t.shape)
+        err = np.broadcast_to(np.asarray(controller.numerator_error(t, xc, refs, rtol, atol), dtype=float), t.shape)
+    structural = controller.structurally_removable(refs_obj)
+    return [z.judged(float(num[r]), float(err[r]), structural) for r, z in enumerate(zeros)]
 
 
 def judge_ahead(loop: Any, zero: Zero, before: tuple[float, np.ndarray], at: tuple[float, np.ndarray], rtol: float,
@@ -189,5 +205,5 @@ def rounding(values: np.ndarray) -> np.ndarray:
     return 100.0 * EPS * np.abs(np.asarray(values, dtype=float))
 
 
-__all__ = ["DIVERGENCE_BOUND", "RunRecord", "divergence_stop", "first_bad", "runaway", "judge", "judge_ahead", "sample_zeros",
+__all__ = ["DIVERGENCE_BOUND", "RunRecord", "divergence_stop", "first_bad", "runaway", "judge", "judge_ahead", "judge_many", "sample_zeros",
            "singular_stop", "stops_run", "verdict"]
