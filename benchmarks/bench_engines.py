@@ -359,6 +359,7 @@ def plot(path: Path, tolerances: Sequence[float], cpu: dict[float, dict[str, flo
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.transforms import blended_transform_factory
 
     names = [n for n in cpu[tolerances[0]] if n != KERNEL]
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 6), constrained_layout=True)
@@ -374,8 +375,8 @@ def plot(path: Path, tolerances: Sequence[float], cpu: dict[float, dict[str, flo
                 right.annotate(f"rtol {r:.0e}", (x, y), textcoords="offset points", xytext=(5, 3), fontsize=7,
                                color="0.3")
     right.axhline(floor, color="0.5", ls="--", lw=1)
-    right.annotate("reference uncertainty (rtol 1e-12 vs 1e-13)", (right.get_xlim()[0], floor),
-                   textcoords="offset points", xytext=(4, -11), fontsize=7, color="0.4")
+    right.text(0.2, floor, " reference uncertainty (rtol 1e-12 against 1e-13)", fontsize=7, color="0.4",
+               va="bottom", transform=blended_transform_factory(right.transAxes, right.transData))
     left.invert_xaxis()
     left.set(xlabel="rtol (atol = rtol / 100); tighter to the right", ylabel="CPU time per run, ms",
              title="CPU time against tolerance")
