@@ -49,7 +49,7 @@ def _pair(name, **changes):
     sc = labc.load_scenario(name) if isinstance(name, str) else name
     if changes:
         sc = labc.scenario_from_dict({**sc.to_dict(), **changes})
-    return labc.simulate(sc), labc.simulate(sc, engine="compiled")
+    return labc.simulate(sc, engine="python"), labc.simulate(sc, engine="compiled")
 
 
 def _assert_same(python, compiled, rtol=1e-8):
@@ -103,6 +103,96 @@ def test_a_threshold_far_from_any_zero_is_noted_the_same_way():
     assert python.notes == compiled.notes and any("not a singularity" in n for n in compiled.notes)
 
 
+def _continuous_scenarios():
+    """Every shipped scenario `labc run` integrates continuously, and variants of the laws and limits."""
+    from labc.shipped import shipped_scenarios
+
+    cases = [(name, labc.load_scenario(name)) for name in sorted(shipped_scenarios())]
+    cases = [(name, sc) for name, sc in cases if not sc.simulation.sampled]
+    variants = {"damped": ("paper-positioning", {"law": {"sacrificed": "damped", "epsilon": 0.01}}),
+                "damped-tracking": ("paper-tracking", {"law": {"sacrificed": "damped", "epsilon": 1e-3}}),
+                "limited": ("paper-positioning", {"limits": {"u1": 0.05, "u2": 0.01}}),
+                "limited-planned": ("paper-positioning-planned", {"limits": {"u1": 0.05, "u2": 0.01}})}
+    for name, (base, changes) in variants.items():
+        cases.append((name, labc.scenario_from_dict({**labc.load_scenario(base).to_dict(), **changes,
+                                                    "name": name})))
+    return cases
+
+
+CONTINUOUS = _continuous_scenarios()
+
+
+def test_the_cases_cover_every_shipped_continuous_scenario():
+    names = {name for name, _ in CONTINUOUS}
+    assert {"paper-tracking", "paper-positioning", "paper-positioning-planned"} <= names
+    assert "paper-positioning-sampled" not in names
+
+
+@pytest.mark.parametrize("name, sc", CONTINUOUS, ids=[name for name, _ in CONTINUOUS])
+def test_both_engines_agree_on_every_continuous_scenario(name, sc):
+    python, auto = labc.simulate(sc, engine="python"), labc.simulate(sc)
+    assert python.metadata["simulator"]["engine"] == "python"
+    assert auto.metadata["simulator"]["engine"] == "compiled", auto.notes  # the default runs it compiled
+    assert auto.metadata["simulator"]["engine_fallback"] is None
+    _assert_same(python, auto)
+    assert python.columns == auto.columns
+    for col in python.columns:  # every signal, relative to its size and to the sizes it is computed from
+        a, b = python[col], auto[col]
+        np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b), err_msg=col)
+        ok = np.isfinite(a)
+        scale = float(np.max(np.abs(a[ok]), initial=1e-300))
+        if col in ("e1", "e2", "e3"):  # e_i = xi_i,ref - xi_i: rounding of xi_i
+            scale = max(scale, float(np.max(np.abs(python[f"xi{col[1]}"]))),
+                        float(np.max(np.abs(python[f"xi{col[1]}_ref"]))))
+        assert np.max(np.abs(a[ok] - b[ok]), initial=0.0) <= 1e-8 * scale, col
+    assert python.notes == auto.notes
+    assert [c["kind"] for c in python.crossings] == [c["kind"] for c in auto.crossings]
+    if python.stop is not None:
+        assert auto.stop.message == python.stop.message
+    assert python.summary.keys() == auto.summary.keys()
+    for key, value in python.summary.items():
+        if isinstance(value, float):
+            assert auto.summary[key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
+        else:
+            assert auto.summary[key] == value, key
+
+
+def test_the_default_engine_says_what_ran_and_why():
+    from tests.test_interfaces import LinearStabiliser
+
+    sc = labc.load_scenario("paper-positioning")
+    own = labc.simulate(sc, controller=LinearStabiliser())  # a user's controller: no kernel
+    sim = own.metadata["simulator"]
+    assert sim["engine"] == "python" and sim["engine_requested"] == "auto"
+    assert sim["engine_fallback"] == "the compiled engine cannot run this loop (controller 'linear-test' has no " \
+                                     "compiled kernel)"
+    assert any(n.startswith(sim["engine_fallback"]) and n.endswith("it ran on the python engine") for n in own.notes)
+    rk = labc.simulate(sc, method="RK45")
+    assert rk.metadata["simulator"]["engine"] == "python"
+    assert "DOP853, not RK45" in rk.metadata["simulator"]["engine_fallback"]
+    sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"))
+    assert sampled.metadata["simulator"]["engine"] == "python"
+    assert "sampled run runs on the python engine" in sampled.metadata["simulator"]["engine_fallback"]
+    assert not any("engine" in n for n in sampled.notes)  # the only engine for it: no note by default
+    checked = labc.simulate(sc, engine="python")
+    assert checked.metadata["simulator"]["engine_requested"] == "python"
+    assert checked.metadata["simulator"]["engine_fallback"] is None
+
+
+def test_labc_run_uses_the_compiled_engine_unless_told_python(tmp_path):
+    import json
+
+    from labc.cli import main
+
+    for engine, expected in ((None, "compiled"), ("python", "python"), ("compiled", "compiled")):
+        out = tmp_path / str(engine)
+        args = ["run", "paper-positioning-planned", "--no-figures", "--out", str(out)]
+        assert main(args + ([] if engine is None else ["--engine", engine])) == 0
+        sim = json.loads((out / "result.json").read_text())["metadata"]["simulator"]
+        assert sim["engine"] == expected and sim["engine_requested"] == (engine or "auto")
+    assert (tmp_path / "None" / "timeseries.csv").read_text() == (tmp_path / "python" / "timeseries.csv").read_text()
+
+
 def test_what_the_compiled_engine_cannot_run_runs_on_the_python_engine():
     from tests.test_interfaces import LinearStabiliser
 
@@ -116,7 +206,7 @@ def test_what_the_compiled_engine_cannot_run_runs_on_the_python_engine():
         " ".join(sampled.notes)
     rk = labc.simulate(sc, engine="compiled", method="RK45")
     assert rk.metadata["simulator"]["engine"] == "python"
-    with pytest.raises(labc.ScenarioError, match="engine: 'fast'"):
+    with pytest.raises(labc.ScenarioError, match="engine: 'fast'; use 'auto', 'python' or 'compiled'"):
         labc.simulate(sc, engine="fast")
 
 

@@ -39,7 +39,7 @@ def test_the_continuous_engine_is_solve_ivp_on_the_law(name, duration):
     data = labc.load_scenario(name).to_dict()
     data["duration"] = duration
     sc = labc.scenario_from_dict(data)
-    res = labc.simulate(sc)
+    res = labc.simulate(sc, engine="python")  # this engine against the loop it replaced
     plain = _plain_continuous(sc, res.t)
     assert res.status == "completed" and plain.status == 0
     np.testing.assert_allclose(np.column_stack([res[s] for s in STATES]), plain.y.T, rtol=1e-12, atol=1e-15)
@@ -47,7 +47,7 @@ def test_the_continuous_engine_is_solve_ivp_on_the_law(name, duration):
 
 def test_the_singular_continuous_run_stops_where_the_plain_loop_cannot_go_on():
     sc = labc.load_scenario("paper-positioning")
-    res = labc.simulate(sc)
+    res = labc.simulate(sc, engine="python")
     plain = _plain_continuous(sc, res.t[:-2], t_end=res.t[-2])  # the plain loop, up to the last row before the pole
     n = len(res.t) - 2
     assert len(plain.t) == n

@@ -62,8 +62,9 @@ def cli() -> None:
 @click.option("--format", "formats", default="png", show_default=True,
               help="Figure formats, comma separated (png, pdf, svg).")
 @click.option("--force", is_flag=True, help="Replace the files of another run in the output folder.")
-@click.option("--engine", type=click.Choice(["python", "compiled"]), default="python", show_default=True,
-              help="compiled: Numba kernels (LABC on the chained form, DOP853; others fall back to python, noted).")
+@click.option("--engine", type=click.Choice(["auto", "python", "compiled"]), default="auto", show_default=True,
+              help="auto: the compiled engine (Numba kernels: LABC on the chained form, DOP853) where it can run "
+                   "the loop, else python (SciPy; the reason is in result.json). python: check a run with SciPy.")
 def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, force: bool, engine: str,
         **overrides: Any) -> None:
     """Simulate SCENARIO (a TOML file, or a shipped name such as paper-tracking).
@@ -550,7 +551,7 @@ def _print_summary(result) -> None:
     s = result.summary
     sim = result.metadata["simulator"]
     how = (f"sampled, T0 = {sim['sample_time']:g} s, {sim['derivatives']} derivatives" if sim["kind"] == "sampled"
-           else f"continuous, {sim['method']}, rtol {sim['rtol']:g}")
+           else f"continuous, {sim['method']}, rtol {sim['rtol']:g}, {sim.get('engine', 'python')} engine")
     g = lambda v: "n/a" if v is None else f"{v:.3g}"  # noqa: E731
     sec = lambda v: "n/a" if v is None else f"{v:.4g} s"  # noqa: E731
     click.echo(f"{result.scenario.get('name', 'run')}: {result.status.value}, t = 0 .. {s['t_end']:.4g} s, "

@@ -33,16 +33,23 @@ from labc.simulate.stops import StopRules, interrupted
 STEPS_PER_CALL = 2000
 
 
-def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
-    """The kernel parameters of a loop: (fparams, iparams), or :class:`NotCompilable`.
+def check_compilable(loop: ClosedLoop, method: str = "DOP853") -> None:
+    """Raise :class:`NotCompilable` when the compiled engine has no kernel for the loop or the method.
 
-    fparams holds the gains, the rule, epsilon and the limits, then the constants of the
-    reference programs; iparams the program bounds and instructions.
+    Cheap (no Numba import): :func:`labc.simulate` asks before it loads any kernel.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop to run.
+    method : str
+        The integration method of the run.
     """
-    from labc.compiled import kernels as K
     from labc.controllers.labc import LabcController
     from labc.plants.chained_form import ChainedForm
 
+    if method != "DOP853":
+        raise NotCompilable(f"the compiled engine integrates with DOP853, not {method}")
     c = loop.controller
     if type(loop.plant) is not ChainedForm:
         raise NotCompilable(f"plant {loop.plant.kind or type(loop.plant).__name__!r} has no compiled kernel")
@@ -50,9 +57,20 @@ def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
         raise NotCompilable(f"controller {c.name or type(c).__name__!r} has no compiled kernel")
     if c.derivatives != "exact":
         raise NotCompilable("backward differences need the sampled engine")
-    eps = np.asarray(c.law.epsilon, dtype=float)
-    if eps.ndim:
+    if np.ndim(c.law.epsilon):
         raise NotCompilable("one epsilon per batch member is not compiled one run at a time")
+
+
+def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel parameters of a loop: (fparams, iparams), or :class:`NotCompilable`.
+
+    fparams holds the gains, the rule, epsilon and the limits, then the constants of the
+    reference programs; iparams the program bounds and instructions.
+    """
+    check_compilable(loop)
+    from labc.compiled import kernels as K  # Numba is imported only for a loop that compiles
+
+    c = loop.controller
     programs = compile_references(loop.references, K.REFERENCE_ORDERS)
     ops = programs.ops.copy()
     uses_const = np.isin(ops[0::2], (CONST, POLY, TRUNC))
@@ -64,7 +82,7 @@ def compiled_parameters(loop: ClosedLoop) -> tuple[np.ndarray, np.ndarray]:
     g = c.gains
     fparams[[K.F_K10, K.F_K11, K.F_K20, K.F_K21, K.F_K30, K.F_K31]] = [g.k10, g.k11, g.k20, g.k21, g.k30, g.k31]
     fparams[K.F_REGULARISED] = 1.0 if c.law.sacrificed != "ratio" else 0.0
-    fparams[K.F_EPS] = float(eps)
+    fparams[K.F_EPS] = float(c.law.epsilon)
     fparams[K.F_U1_MAX] = np.inf if c.law.u1_max is None else c.law.u1_max
     fparams[K.F_U2_MAX] = np.inf if c.law.u2_max is None else c.law.u2_max
     fparams[K.F_HEADER:] = programs.consts
@@ -87,13 +105,14 @@ def run_compiled(
         The loop (plant, controller, references) or the method has no compiled form.
     """
     options = options or ContinuousOptions()
-    if options.method != "DOP853":
-        raise NotCompilable(f"the compiled engine integrates with DOP853, not {options.method}")
+    check_compilable(loop, options.method)
+    fp, ip = compiled_parameters(loop)  # before the kernels load: a reference may not compile
+    import numba
+
     from labc.compiled import dop853
     from labc.compiled import kernels as K
     from labc.compiled.loops import labc_chained_check, labc_chained_rhs
 
-    fp, ip = compiled_parameters(loop)
     t0, t1 = float(t_span[0]), float(t_span[1])
     y = np.array(x0, dtype=float)
     y0 = y.copy()
@@ -101,7 +120,7 @@ def run_compiled(
         np.asarray(times, dtype=float)
     rules = StopRules(loop, t0, y0, t1, options.rtol, options.atol, options.divergence_bound, options.max_xi2_ez)
     simulator = {"kind": "continuous", "engine": "compiled", "method": "DOP853", "rtol": options.rtol,
-                 "atol": options.atol, "max_step": options.max_step}
+                 "atol": options.atol, "max_step": options.max_step, "numba": numba.__version__}
     y_out = np.empty((len(grid), len(y)))
     extra_t: list[float] = []
     extra_y: list[np.ndarray] = []

@@ -4,6 +4,8 @@ front end that reads a :class:`~labc.scenario.Scenario`.
 Engines (each takes a :class:`ClosedLoop`, an initial state and a time span):
 
 * :func:`run_continuous`: adaptive integration (SciPy's ``OdeSolver`` classes);
+* :func:`labc.compiled.engine.run_compiled`: the same continuous loop in Numba kernels
+  (the LABC law on the chained form, DOP853), the default of :func:`simulate` where it applies;
 * :func:`run_sampled`: a digital controller, input held between samples;
 * :func:`run_batch`: many initial states at once, fixed-step RK4, summaries only.
 """
@@ -58,13 +60,13 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
     return ClosedLoop(plant, controller, scenario.references(), scenario.task)
 
 
-#: Engines of :func:`simulate`: ``"python"`` (SciPy's solvers, any plant and controller) and
+#: Engines of :func:`simulate`: ``"auto"`` (the compiled engine where it can run the loop, else
+#: the python engine), ``"python"`` (SciPy's solvers, any plant and controller) and
 #: ``"compiled"`` (Numba kernels; the LABC law on the chained form, DOP853).
-ENGINES = ("python", "compiled")
-
+ENGINES = ("auto", "python", "compiled")
 
 def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, controller: Controller | None = None,
-             plant: Plant | None = None, engine: str = "python", **options: Any) -> Result:
+             plant: Plant | None = None, engine: str = "auto", **options: Any) -> Result:
     """Simulate a scenario's closed loop.
 
     Parameters
@@ -83,10 +85,14 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
         A plant to use instead of the scenario's ``[plant]``; the scenario's initial state
         is in chained coordinates and is mapped with ``plant.from_chained``.
     engine : str
-        ``"python"`` (default) or ``"compiled"``: the same loop, statuses and zeros, the
-        arithmetic of continuous runs in Numba kernels (DOP853 only). A loop the compiled
-        engine cannot run (another plant, controller or method, a sampled run) runs on the
-        python engine, and a note says so.
+        ``"auto"`` (default): the compiled engine (Numba kernels: the same loop, statuses and
+        zeros, the arithmetic of continuous runs compiled) wherever it can run the loop, the
+        python engine otherwise (a sampled run, another plant or controller, a method other
+        than DOP853). ``"python"``: SciPy's solvers, to check a run against.
+        ``"compiled"``: as ``"auto"``, with a note also when a sampled run falls back. The
+        simulator metadata says which engine ran (``engine``), which was asked for
+        (``engine_requested``) and why the python engine ran instead (``engine_fallback``);
+        a continuous loop that could not be compiled also gets a note.
     **options
         Overrides of the scenario's ``[simulation]`` keys, validated the same way:
         ``method``, ``rtol``, ``atol``, ``max_step``, ``output_step``, ``sample_time``,
@@ -115,7 +121,7 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     <Status.COMPLETED: 'completed'>
     """
     if engine not in ENGINES:
-        raise ScenarioError(f"engine: {engine!r}; use 'python' or 'compiled'")
+        raise ScenarioError(f"engine: {engine!r}; use 'auto', 'python' or 'compiled'")
     notes: list[str] = []
     if not isinstance(scenario, Scenario):
         raise ScenarioError(f"scenario: expected a labc.Scenario (from labc.load_scenario), got "
@@ -128,8 +134,11 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     sim = scenario.simulation
     x0 = loop.plant.from_chained(np.array(scenario.initial_state, dtype=float))
     span = (0.0, scenario.duration)
+    fallback = None  # why the python engine ran although another one could have been used
     if sim.sampled:
-        if engine == "compiled":
+        if engine != "python":
+            fallback = "the compiled engine runs continuous loops; a sampled run runs on the python engine"
+        if engine == "compiled":  # asked for explicitly: say so among the notes too
             notes.append("the compiled engine runs continuous loops: this sampled run ran on the python engine")
         if times is not None:
             raise ScenarioError("times: the sampled simulator outputs one row per sample; leave times out "
@@ -144,7 +153,7 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
                 raise ScenarioError(f"times: need ascending finite values within [0, duration = "
                                     f"{scenario.duration:g}]; fix the array")
         record = None
-        if engine == "compiled":
+        if engine != "python":
             from labc.compiled.programs import NotCompilable
 
             try:
@@ -152,9 +161,11 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
 
                 record = run_compiled(loop, x0, span, continuous_options(scenario), times, progress)
             except NotCompilable as exc:
-                notes.append(f"the compiled engine cannot run this loop ({exc}): it ran on the python engine")
+                fallback = f"the compiled engine cannot run this loop ({exc})"
+                notes.append(f"{fallback}: it ran on the python engine")
         if record is None:
             record = run_continuous(loop, x0, span, continuous_options(scenario), times, progress)
+    record.simulator = {**record.simulator, "engine_requested": engine, "engine_fallback": fallback}
     return finish_result(loop, record, scenario.to_dict(), notes=[*reference_notes(scenario), *notes])
 
 
