@@ -76,7 +76,6 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, for
     failed, 130 interrupted; the outputs up to that point are written in every case.
     """
     import labc
-    from labc.report.figures import result_figures
     from labc.report.output import OutputFolder, safe_folder_name
 
     fmt_list = _formats(formats)
@@ -89,6 +88,8 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, for
             result = labc.simulate(sc, progress=advance, engine=engine, **options)
         n_figures = 0
         if not no_figures:
+            from labc.report.figures import result_figures  # matplotlib: only when drawing
+
             n_figures = len(folder.write_tree(lambda staging: result_figures(result, staging / "figures",
                                                                              formats=fmt_list)))
         folder.write_text("timeseries.csv", result.csv_text())

@@ -44,7 +44,6 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
 
 #: Points of the scan of the denominator over the horizon (analyze, run and batch alike).
 SCAN_POINTS = 40001
@@ -263,6 +262,8 @@ def _crossing(t: np.ndarray, v: np.ndarray, nz: np.ndarray, a: int, b: int,
     if func is None:
         time = ta + va / (va - vb) * (tb - ta)
     else:
+        from scipy.optimize import brentq  # here: a run without zeros never imports scipy.optimize
+
         try:
             time = float(brentq(func, ta, tb, xtol=1e-14, rtol=4 * EPS, maxiter=200))
         except (ValueError, RuntimeError):  # the function disagrees with its samples: keep the secant root
@@ -321,6 +322,8 @@ def _hidden_zeros(t: np.ndarray, v: np.ndarray, nz: np.ndarray, sign: np.ndarray
         low = y1 - A * (t1 - vertex) ** 2 if t0 < vertex < t2 else y1
         if low > 4 * max(nz[i - 1], nz[i], nz[i + 1]):
             continue
+        from scipy.optimize import brentq, minimize_scalar
+
         sgn = float(sign[i])
         res = minimize_scalar(lambda q, sgn=sgn: sgn * func(q), bounds=(float(t0), float(t2)), method="bounded",
                               options={"xatol": 1e-13 * max(1.0, abs(float(t1)))})

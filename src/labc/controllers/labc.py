@@ -385,7 +385,6 @@ class LabcController(Controller):
         """
         from labc.analysis.closed_form import error_solution
         from labc.analysis.crossings import EPS, ERROR_FACTOR, DenominatorTrajectory
-        from scipy.integrate import solve_ivp
 
         g = self.gains
         ref1 = references.xi1
@@ -401,6 +400,8 @@ class LabcController(Controller):
                 mag = ref1.magnitudes(t, 2, values=r)[2] + g.k11 * e[4] + g.k10 * e[3]
                 return D, ERROR_FACTOR * EPS * mag
         else:
+            from scipy.integrate import solve_ivp  # only with a limit on u1: slow to import
+
             U1 = self.law.u1_max
 
             def subsystem(t: float, y: np.ndarray) -> np.ndarray:

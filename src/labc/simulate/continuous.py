@@ -23,16 +23,31 @@ import time as _time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from typing import Any
+
 import numpy as np
-from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 
 from labc.outcome import Status, Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
 from labc.simulate.record import DIVERGENCE_BOUND, RunRecord
 from labc.simulate.stops import StopRules, interrupted
 
-#: The ``simulation.method`` names and the SciPy solvers behind them.
-METHODS = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+#: The ``simulation.method`` names (``METHODS``, the SciPy solvers behind them, is built on
+#: first use: a compiled run needs none of them, and scipy.integrate is slow to import).
+METHOD_NAMES = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+
+
+def solvers() -> dict[str, Any]:
+    """The SciPy ``OdeSolver`` class of each method name."""
+    from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+
+    return {"RK45": RK45, "RK23": RK23, "DOP853": DOP853, "Radau": Radau, "BDF": BDF, "LSODA": LSODA}
+
+
+def __getattr__(name: str) -> Any:
+    if name == "METHODS":
+        return solvers()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 #: Default spacing of the output rows, seconds.
 DEFAULT_OUTPUT_STEP = 0.01
 
@@ -44,7 +59,7 @@ class ContinuousOptions:
     Attributes
     ----------
     method : str
-        A key of :data:`METHODS`.
+        One of :data:`METHOD_NAMES`.
     rtol, atol : float
         Integrator tolerances.
     max_step : float or None
@@ -126,8 +141,8 @@ def run_continuous(
 
         raise ScenarioError(f"controller {loop.controller.name!r} is digital (it keeps memory between samples): "
                             "set simulation.sample_time to run it on the sampled engine")
-    if options.method not in METHODS:
-        raise ValueError(f"method: {options.method!r}; use one of {', '.join(METHODS)}")
+    if options.method not in METHOD_NAMES:
+        raise ValueError(f"method: {options.method!r}; use one of {', '.join(METHOD_NAMES)}")
     t0, t1 = float(t_span[0]), float(t_span[1])
     y0 = np.array(x0, dtype=float)
     grid = output_grid(t0, t1, options.output_step or DEFAULT_OUTPUT_STEP) if times is None else np.asarray(times)
@@ -161,7 +176,7 @@ def run_continuous(
         return loop.plant.rhs(t, y, evals.at(t, y).u)
 
     kwargs = {"max_step": options.max_step} if options.max_step else {}
-    solver = METHODS[options.method](fun, t0, y0, t1, rtol=options.rtol, atol=options.atol, **kwargs)
+    solver = solvers()[options.method](fun, t0, y0, t1, rtol=options.rtol, atol=options.atol, **kwargs)
     i_out = 0
     started = _time.monotonic()
     y_old = y0
