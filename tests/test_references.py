@@ -554,3 +554,28 @@ def test_non_smooth_expression_rejected() -> None:
 def test_unsupported_function_rejected_at_construction() -> None:
     with pytest.raises(ExpressionError, match="NumPy/SciPy"):
         ExpressionReference(sympy.polylog(2, T / 4))
+
+
+def _expressions():
+    from labc.references.expression import T
+
+    return ["0.2*t + 12.8*sin(0.25*t)", "40 + 5e-5*t**2", "pi*t + sqrt(1 + t**2)*exp(-t/3)",
+            "atan(t) + log(2 + t) + tanh(t)/cosh(t)", sympy.exp(-T) * sympy.erf(T),
+            sympy.asinh(T) * sympy.acosh(2 + T), sympy.erfi(T) + T]
+
+
+@pytest.mark.parametrize("expr", _expressions(), ids=str)
+def test_lambdified_derivatives_are_those_of_scipy_and_numpy(expr):
+    # The module list is chosen per expression (labc.references.base._lambdify_modules) to
+    # import less; the code and the values must be those of lambdify(..., ["scipy", "numpy"]).
+    import inspect
+
+    from labc.references.expression import T
+
+    ref = to_reference(expr)
+    t = np.linspace(0.0, 9.0, 101)
+    for k, d in enumerate(ref.symbolic_derivatives):
+        full = sympy.lambdify(T, d, modules=["scipy", "numpy"], cse=True)
+        assert inspect.getsource(ref._functions[k]) == inspect.getsource(full)
+        np.testing.assert_array_equal(np.broadcast_to(ref._functions[k](t), t.shape),
+                                      np.broadcast_to(full(t), t.shape))

@@ -547,9 +547,8 @@ class ExpressionReference(Reference):
         # SciPy before NumPy so special functions (erf, Si, ...) that
         # admissible_xi3 integrals produce map to scipy.special.
         try:
-            functions = tuple(
-                sympy.lambdify(T, d, modules=["scipy", "numpy"], cse=True) for d in symbolic
-            )
+            modules = _lambdify_modules(symbolic)
+            functions = tuple(sympy.lambdify(T, d, modules=modules, cse=True) for d in symbolic)
         except (RecursionError, MemoryError):
             raise ExpressionError(
                 f"expression {text[:60]!r}: its derivatives are too large to evaluate; simplify it"
@@ -584,6 +583,23 @@ class ExpressionReference(Reference):
 
     def __repr__(self) -> str:
         return f"ExpressionReference({self.text!r})"
+
+
+def _lambdify_modules(symbolic: tuple[sympy.Expr, ...]) -> list[Any]:
+    """``["scipy", "numpy"]`` when SciPy's printer writes SciPy names for some derivative, else ``[numpy]``.
+
+    Without a SciPy name the code printed is the same either way, and so are the values;
+    leaving SciPy out spares importing scipy.special, and the NumPy module object (not the
+    name) spares ``from numpy import *``, which loads every NumPy submodule.
+    """
+    from sympy.printing.numpy import SciPyPrinter
+
+    printer = SciPyPrinter()  # strict: a function it does not know raises (lambdify finds it in scipy.special)
+    try:
+        needs_scipy = any("scipy" in printer.doprint(d) for d in symbolic)
+    except Exception:  # noqa: BLE001 - any printing trouble: the full module list, as before
+        needs_scipy = True
+    return ["scipy", "numpy"] if needs_scipy else [np]
 
 
 def _text_of(expr: sympy.Basic) -> str:
