@@ -39,7 +39,7 @@ def main() -> None:
         data.update(duration=duration, initial={"xi": list(row[:3]), "xi_dot": list(row[3:])},
                     plan={"horizon": horizon})
         data["simulation"]["output_step"] = duration  # only the end is compared
-        res = labc.simulate(labc.scenario_from_dict(data))
+        res = labc.simulate(labc.scenario_from_dict(data), engine="python")
         singles.append([res[k][-1] for k in ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot")])
     t_single = (time.perf_counter() - t0) / args.samples
 

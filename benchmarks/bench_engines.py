@@ -70,7 +70,7 @@ def main() -> None:
     from labc.simulate import continuous_options
 
     sc = labc.load_scenario("paper-tracking").with_simulation(rtol=RTOL, atol=ATOL)
-    reference = labc.simulate(sc)
+    reference = labc.simulate(sc, engine="python")
     t_eval = reference.t
     ref_states = np.column_stack([reference[s] for s in STATES])
     rows: list[tuple[str, float, float | None]] = []
@@ -78,7 +78,8 @@ def main() -> None:
     def diff(states: np.ndarray) -> float:
         return float(np.max(np.abs(states - ref_states)) / np.max(np.abs(ref_states)))
 
-    rows.append(("labc python engine (labc.simulate)", cpu_median(lambda: labc.simulate(sc), args.repeats), 0.0))
+    rows.append(("labc python engine (labc.simulate)",
+                 cpu_median(lambda: labc.simulate(sc, engine="python"), args.repeats), 0.0))
     compiled = labc.simulate(sc, engine="compiled")
     rows.append(("labc compiled engine (labc.simulate)",
                  cpu_median(lambda: labc.simulate(sc, engine="compiled"), args.repeats),
