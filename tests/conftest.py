@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# The reference cache (labc.references.cache) of the tests is their own, not the user's;
+# subprocesses (the CLI tests) inherit it.
+os.environ.setdefault("LABC_CACHE_DIR", tempfile.mkdtemp(prefix="labc-test-cache-"))
 
 SMALL_TRACKING = """
 name = "small-tracking"

@@ -565,13 +565,14 @@ def _expressions():
 
 
 @pytest.mark.parametrize("expr", _expressions(), ids=str)
-def test_lambdified_derivatives_are_those_of_scipy_and_numpy(expr):
+def test_lambdified_derivatives_are_those_of_scipy_and_numpy(expr, monkeypatch):
     # The module list is chosen per expression (labc.references.base._lambdify_modules) to
     # import less; the code and the values must be those of lambdify(..., ["scipy", "numpy"]).
     import inspect
 
     from labc.references.expression import T
 
+    monkeypatch.setenv("LABC_CACHE_DIR", "")  # lambdify's own functions, not the cache's
     ref = to_reference(expr)
     t = np.linspace(0.0, 9.0, 101)
     for k, d in enumerate(ref.symbolic_derivatives):

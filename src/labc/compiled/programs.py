@@ -69,6 +69,15 @@ class Program:
         self.consts += [float(c) for c in coefficients]
         self.emit(POLY, start, 0)
 
+    def replay(self, ops: list[int], consts: list[float], peak: int) -> None:
+        """Append a program made on its own (one value pushed, ``peak`` its deepest stack)."""
+        offset = len(self.consts)
+        self.consts += [float(c) for c in consts]
+        for op, arg in zip(ops[0::2], ops[1::2]):
+            self.ops += [op, arg + offset if op in (CONST, POLY, TRUNC) else arg]
+        self.peak = max(self.peak, self.depth + peak)
+        self.depth += 1
+
     def trunc(self, horizon: float) -> None:
         """Replace the top of the stack by 0 when t >= horizon."""
         self.consts.append(float(horizon))
@@ -131,7 +140,13 @@ def emit_reference(prog: Program, ref, order: int) -> None:
             prog.binary(MUL)
             prog.binary(ADD)
     elif isinstance(ref, base.ExpressionReference):
-        emit_sympy(prog, ref.symbolic_derivatives[order])
+        kept = ref.cached_program(order)  # from the reference cache: no SymPy needed
+        if isinstance(kept, str):
+            raise NotCompilable(kept)
+        if kept is not None:
+            prog.replay(*kept)
+        else:
+            emit_sympy(prog, ref.symbolic_derivatives[order])
     else:
         raise NotCompilable(f"{type(ref).__name__} has no compiled form")
 

@@ -34,15 +34,22 @@ from .base import (
 )
 from .reference_set import REFERENCE_NAMES, References
 from .expression import (
-    ALLOWED_FUNCTIONS,
-    ALLOWED_NAMES,
     MAX_EXPONENT,
     MAX_EXPRESSION_LENGTH,
     ExpressionError,
-    T,
     check_real_expression,
     parse_expression,
 )
+
+
+def __getattr__(name: str):
+    # T, ALLOWED_NAMES, ALLOWED_FUNCTIONS are SymPy objects: made (and SymPy imported) on first use.
+    if name in ("T", "ALLOWED_NAMES", "ALLOWED_FUNCTIONS"):
+        from . import expression
+
+        return getattr(expression, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "T",

@@ -19,12 +19,14 @@ from typing import Any
 
 import numpy as np
 import numpy.polynomial.polynomial as npoly
-import sympy
 from numpy.typing import ArrayLike
 
 from labc import limits
 
-from .expression import T, ExpressionError, check_real_expression, parse_expression
+from . import cache
+from ._lazy import sympy
+from .expression import ExpressionError, check_real_expression, parse_expression
+from .expression import time_symbol as _t
 
 __all__ = [
     "MAX_ORDER",
@@ -297,7 +299,7 @@ class Polynomial(Reference):
         return np.stack([npoly.polyval(tt, np.abs(self._derivative_coefficients[k])) for k in range(order + 1)])
 
     def to_sympy(self) -> sympy.Expr:
-        return sympy.Add(*(_sym_number(float(c)) * T**k for k, c in enumerate(self.coefficients)))
+        return sympy.Add(*(_sym_number(float(c)) * _t()**k for k, c in enumerate(self.coefficients)))
 
     def _init_args(self) -> tuple[Any, ...]:
         return (self.coefficients.tolist(),)
@@ -337,7 +339,7 @@ class Sinusoid(Reference):
             scale *= self.omega
 
     def to_sympy(self) -> sympy.Expr:
-        arg = _sym_number(self.omega) * T + _sym_number(self.phase)
+        arg = _sym_number(self.omega) * _t() + _sym_number(self.phase)
         return _sym_number(self.amplitude) * sympy.sin(arg)
 
     def _init_args(self) -> tuple[Any, ...]:
@@ -375,7 +377,7 @@ class Exponential(Reference):
             scale *= self.rate
 
     def to_sympy(self) -> sympy.Expr:
-        return _sym_number(self.amplitude) * sympy.exp(_sym_number(self.rate) * T)
+        return _sym_number(self.amplitude) * sympy.exp(_sym_number(self.rate) * _t())
 
     def _init_args(self) -> tuple[Any, ...]:
         return (self.amplitude, self.rate)
@@ -487,9 +489,22 @@ class ExpressionReference(Reference):
         If ``expr`` is neither ``str`` nor a SymPy expression.
     """
 
-    __slots__ = ("text", "expr", "_source", "_symbolic", "_functions")
+    __slots__ = ("text", "_expr", "_source", "_symbolic", "_functions", "_programs", "_srepr", "_numpy_only")
 
     def __init__(self, expr: str | sympy.Expr) -> None:
+        if isinstance(expr, str):
+            entry = cache.load("expr", [expr])
+            if entry is not None:  # made before: no SymPy (labc.references.cache)
+                self._from_entry(expr, entry)
+                return
+        self._build(expr)
+        if isinstance(expr, str) and self._numpy_only:
+            entry = cache.entry_for(self._functions, self._symbolic)
+            if entry is not None:
+                cache.store("expr", [expr], entry)
+
+    def _build(self, expr: str | sympy.Expr) -> None:
+        """Parse or check, differentiate and lambdify (SymPy's part of the construction)."""
         if isinstance(expr, str):
             text = expr
             parsed = parse_expression(expr)
@@ -507,8 +522,8 @@ class ExpressionReference(Reference):
                     "(labc.limits.MAX_EXPRESSION_NODES, see docs/limits.md); simplify it"
                 )
             # Accept sympy.Symbol("t") made without real=True: same intent.
-            loose = {s for s in expr.free_symbols if s.name == "t" and s != T}
-            parsed = expr.subs({s: T for s in loose}) if loose else expr
+            loose = {s for s in expr.free_symbols if s.name == "t" and s != _t()}
+            parsed = expr.subs({s: _t() for s in loose}) if loose else expr
             if parsed.has(sympy.Integral):
                 raise ExpressionError(
                     f"expression {text[:60]!r}: contains an unevaluated Integral; give a "
@@ -548,7 +563,7 @@ class ExpressionReference(Reference):
         # admissible_xi3 integrals produce map to scipy.special.
         try:
             modules = _lambdify_modules(symbolic)
-            functions = tuple(sympy.lambdify(T, d, modules=modules, cse=True) for d in symbolic)
+            functions = tuple(sympy.lambdify(_t(), d, modules=modules, cse=True) for d in symbolic)
         except (RecursionError, MemoryError):
             raise ExpressionError(
                 f"expression {text[:60]!r}: its derivatives are too large to evaluate; simplify it"
@@ -561,15 +576,53 @@ class ExpressionReference(Reference):
             ) from None
         _smoke_test(functions, text)
         self._set("text", text)
-        self._set("expr", parsed)
+        self._set("_expr", parsed)
         self._set("_source", source)
         self._set("_symbolic", tuple(symbolic))
         self._set("_functions", functions)
+        self._set("_programs", None)
+        self._set("_srepr", None)
+        self._set("_numpy_only", modules != ["scipy", "numpy"])
+
+    def _from_entry(self, source: str | None, entry: dict[str, Any]) -> None:
+        """Set up from a cache entry: the NumPy code and programs; the SymPy forms when asked for."""
+        self._set("text", entry.get("text", source))
+        self._set("_expr", None)
+        self._set("_source", source)
+        self._set("_symbolic", None)
+        self._set("_functions", cache.functions_from(entry["sources"]))
+        self._set("_programs", tuple(entry["programs"]))
+        self._set("_srepr", entry.get("srepr"))
+        self._set("_numpy_only", True)
+
+    def _symbols(self) -> tuple[sympy.Expr, tuple[sympy.Expr, ...]]:
+        """The expression and its derivatives, made by SymPy now for a reference that came from the cache."""
+        if self._symbolic is None:
+            if isinstance(self._source, str):
+                fresh = ExpressionReference.__new__(ExpressionReference)
+                fresh._build(self._source)
+                expr, symbolic = fresh._expr, fresh._symbolic
+            else:  # an admissible xi3: SymPy's own exact form of it
+                expr = sympy.sympify(self._srepr)
+                symbolic = _symbolic_derivatives(expr, self.text)
+            self._set("_expr", expr)
+            self._set("_symbolic", tuple(symbolic))
+        return self._expr, self._symbolic
+
+    @property
+    def expr(self) -> sympy.Expr:
+        """The expression in :data:`T`."""
+        return self._symbols()[0]
 
     @property
     def symbolic_derivatives(self) -> tuple[sympy.Expr, ...]:
         """The expression and its symbolic derivatives of order 1..4."""
-        return self._symbolic
+        return self._symbols()[1]
+
+    def cached_program(self, order: int) -> Any:
+        """The compiled-engine program of derivative ``order`` kept in the cache: ``[ops, consts, peak]``,
+        a string (why there is none), or None (not kept: make it from :attr:`symbolic_derivatives`)."""
+        return None if self._programs is None else self._programs[order]
 
     def _fill(self, t: np.ndarray, order: int, out: np.ndarray) -> None:
         for k in range(order + 1):
@@ -579,7 +632,7 @@ class ExpressionReference(Reference):
         return self.expr
 
     def _init_args(self) -> tuple[Any, ...]:
-        return (self._source,)
+        return (self._source if self._source is not None else self.expr,)
 
     def __repr__(self) -> str:
         return f"ExpressionReference({self.text!r})"
@@ -623,13 +676,13 @@ def _is_simple(expr: sympy.Expr) -> bool:
     for term in terms:
         functions = 0
         for factor in sympy.Mul.make_args(term):
-            if factor.is_Number or factor == T:
+            if factor.is_Number or factor == _t():
                 continue
-            if factor.is_Pow and factor.base == T and factor.exp.is_Integer:
+            if factor.is_Pow and factor.base == _t() and factor.exp.is_Integer:
                 continue
-            if isinstance(factor, sympy.Function) and len(factor.args) == 1 and factor.func in _SIMPLE_FUNCTIONS:
-                a, b = sympy.Wild("a", exclude=[T]), sympy.Wild("b", exclude=[T])
-                match = factor.args[0].match(a * T + b)
+            if isinstance(factor, sympy.Function) and len(factor.args) == 1 and factor.func in _simple_functions():
+                a, b = sympy.Wild("a", exclude=[_t()]), sympy.Wild("b", exclude=[_t()])
+                match = factor.args[0].match(a * _t() + b)
                 if match is None or not all(v.is_Number for v in match.values()):
                     return False
                 functions += 1
@@ -640,7 +693,9 @@ def _is_simple(expr: sympy.Expr) -> bool:
     return True
 
 
-_SIMPLE_FUNCTIONS = (sympy.sin, sympy.cos, sympy.exp, sympy.sinh, sympy.cosh)
+def _simple_functions() -> tuple[Any, ...]:
+    """The functions whose derivatives stay small (SymPy objects, so made when SymPy is loaded)."""
+    return (sympy.sin, sympy.cos, sympy.exp, sympy.sinh, sympy.cosh)
 
 
 def _symbolic_derivatives(parsed: sympy.Expr, text: str) -> tuple[sympy.Expr, ...]:
@@ -661,7 +716,7 @@ def _symbolic_derivatives(parsed: sympy.Expr, text: str) -> tuple[sympy.Expr, ..
             if predicted > 2 * limit:
                 raise _too_large(text, order, f"would have about {predicted:.2g} nodes (predicted from the "
                                               f"{sizes[-1]} of order {order - 1}),")
-        symbolic.append(sympy.diff(symbolic[-1], T))
+        symbolic.append(sympy.diff(symbolic[-1], _t()))
         sizes.append(limits.count_nodes(symbolic[-1], limit))
         if sizes[-1] > limit:
             raise _too_large(text, order)
@@ -750,7 +805,7 @@ def to_reference(value: Reference | float | str) -> Reference:
         raise TypeError("cannot make a reference from bool; give a number or a formula in t")
     if isinstance(value, Real):
         return Constant(value)
-    if isinstance(value, (str, sympy.Expr)):
+    if isinstance(value, str) or isinstance(value, sympy.Expr):  # text first: it needs no SymPy when cached
         return ExpressionReference(value)
     raise TypeError(
         f"cannot make a reference from {type(value).__name__}; give a number, a formula "
@@ -758,7 +813,6 @@ def to_reference(value: Reference | float | str) -> Reference:
     )
 
 
-_BAD_VALUES = (sympy.nan, sympy.zoo, sympy.oo, -sympy.oo)
 
 
 def _integrate_from_zero(expr: sympy.Expr, var: sympy.Symbol, what: str) -> sympy.Expr:
@@ -766,16 +820,17 @@ def _integrate_from_zero(expr: sympy.Expr, var: sympy.Symbol, what: str) -> symp
     antiderivative = sympy.integrate(expr, var)
     if antiderivative.has(sympy.Integral):
         raise ExpressionError(
-            f"{what} {_short(expr.subs(var, T))} cannot be integrated in closed form; give "
+            f"{what} {_short(expr.subs(var, _t()))} cannot be integrated in closed form; give "
             "[reference] xi3 explicitly"
         )
     at_zero = antiderivative.subs(var, 0)
-    if at_zero.has(*_BAD_VALUES):
+    bad = (sympy.nan, sympy.zoo, sympy.oo, -sympy.oo)
+    if at_zero.has(*bad):
         # e.g. t*log(t): the antiderivative is only defined as a limit at 0.
         at_zero = sympy.limit(antiderivative, var, 0, "+")
-        if at_zero.has(*_BAD_VALUES, sympy.Limit):
+        if at_zero.has(*bad, sympy.Limit):
             raise ExpressionError(
-                f"{what} {_short(expr.subs(var, T))} has no finite integral from t = 0; give "
+                f"{what} {_short(expr.subs(var, _t()))} has no finite integral from t = 0; give "
                 "[reference] xi3 explicitly"
             )
     return antiderivative - at_zero
@@ -854,10 +909,18 @@ def admissible_xi3(
     r2 = to_reference(xi2_ref)
     c0 = _check_number(xi3_0, "xi3_0")
     c1 = _check_number(xi3_dot_0, "xi3_dot_0")
-    d2 = r1.symbolic_derivatives[2] if isinstance(r1, ExpressionReference) else sympy.diff(r1.to_sympy(), T, 2)
+    texts = [r._source for r in (r1, r2) if isinstance(r, ExpressionReference) and isinstance(r._source, str)]
+    parts = [*texts, repr(c0), repr(c1)] if len(texts) == 2 else None
+    if parts is not None:
+        entry = cache.load("xi3", parts)
+        if entry is not None and entry.get("srepr"):  # integrated before: no SymPy
+            ref = ExpressionReference.__new__(ExpressionReference)
+            ref._from_entry(None, entry)
+            return ref
+    d2 = r1.symbolic_derivatives[2] if isinstance(r1, ExpressionReference) else sympy.diff(r1.to_sympy(), _t(), 2)
     integrand = r2.to_sympy() * d2
     if integrand == 0:
-        return ExpressionReference(_sym_number(c0) + _sym_number(c1) * T)
+        return ExpressionReference(_sym_number(c0) + _sym_number(c1) * _t())
     # SymPy's integrator can take hours (and gigabytes) on a short integrand such as
     # (1+t)**100*sin(t): the work runs in a worker process with a time limit. Its
     # modules are imported here once, not by every (forked) worker.
@@ -889,6 +952,9 @@ def admissible_xi3(
             continue
         problem = _verify_xi3(xi3, r1, r2, c0, c1)
         if problem is None:
+            entry = cache.entry_for(xi3._functions, xi3._symbolic) if parts and xi3._numpy_only else None
+            if entry is not None:
+                cache.store("xi3", parts, {**entry, "text": xi3.text, "srepr": sympy.srepr(xi3.expr)})
             return xi3
         error = ExpressionError(
             f"the closed-form xi3 {_short(xi3.expr)} from SymPy {problem}; give "
@@ -907,11 +973,11 @@ def _admissible_candidate(
     Returns the ExpressionError (not raised) when the closed form is unusable, so the
     caller can try the other symbol; raises when SymPy cannot integrate at all.
     """
-    var = T if real else sympy.Dummy("t")
-    f = integrand.subs(T, var)
+    var = _t() if real else sympy.Dummy("t")
+    f = integrand.subs(_t(), var)
     inner = _integrate_from_zero(f, var, "xi3'' = xi2*xi1'' =")
     outer = _integrate_from_zero(inner, var, "xi3' - xi3'(0) =")
-    result = (_sym_number(c0) + _sym_number(c1) * var + outer).subs(var, T)
+    result = (_sym_number(c0) + _sym_number(c1) * var + outer).subs(var, _t())
     text = _text_of(result)
     try:
         check_real_expression(result, text)

@@ -12,12 +12,13 @@ from __future__ import annotations
 import ast
 import math
 import warnings
+import functools
 from collections.abc import Callable
-
-import sympy
+from typing import Any
 
 from labc import limits
 from labc.errors import LabcError
+from labc.references._lazy import sympy
 
 __all__ = [
     "T",
@@ -30,9 +31,9 @@ __all__ = [
     "MAX_EXPONENT",
 ]
 
-#: The one time symbol used by every reference expression.  ``real=True`` lets
-#: SymPy decide e.g. that ``sin(t)`` is real, which the realness check relies on.
-T = sympy.Symbol("t", real=True)
+#: The names :data:`T`, :data:`ALLOWED_NAMES` and :data:`ALLOWED_FUNCTIONS` are SymPy
+#: objects, made on first use (module ``__getattr__``): importing this module does not
+#: import SymPy.
 
 #: Longest accepted expression text: the default of
 #: :data:`labc.limits.MAX_EXPRESSION_LENGTH` (set that one to change the limit).
@@ -47,31 +48,46 @@ MAX_EXPONENT = limits.MAX_EXPONENT
 # while building; this stops ``((10**100)**100)**100`` long before it hangs.
 _MAX_POWER_DIGITS = 300
 
-#: Names that may appear as bare identifiers.
-ALLOWED_NAMES: dict[str, sympy.Expr] = {"t": T, "pi": sympy.pi, "e": sympy.E}
-
-#: Functions that may be called by bare name with exactly one argument.
-ALLOWED_FUNCTIONS: dict[str, Callable[[sympy.Expr], sympy.Expr]] = {
-    "sin": sympy.sin,
-    "cos": sympy.cos,
-    "tan": sympy.tan,
-    "exp": sympy.exp,
-    "log": sympy.log,
-    "sqrt": sympy.sqrt,
-    "tanh": sympy.tanh,
-    "sinh": sympy.sinh,
-    "cosh": sympy.cosh,
-    "atan": sympy.atan,
-    "asin": sympy.asin,
-    "acos": sympy.acos,
-}
+_NAME_KEYS = ("t", "pi", "e")
+_FUNCTION_KEYS = ("sin", "cos", "tan", "exp", "log", "sqrt", "tanh", "sinh", "cosh", "atan", "asin", "acos")
 
 _ALLOWED_HINT = (
     "allowed names: "
-    + ", ".join(ALLOWED_NAMES)
+    + ", ".join(_NAME_KEYS)
     + ", and functions "
-    + ", ".join(ALLOWED_FUNCTIONS)
+    + ", ".join(_FUNCTION_KEYS)
 )
+
+
+@functools.cache
+def time_symbol() -> Any:
+    """:data:`T`, the one time symbol of every reference expression (``real=True`` lets
+    SymPy decide e.g. that ``sin(t)`` is real, which the realness check relies on)."""
+    return sympy.Symbol("t", real=True)
+
+
+@functools.cache
+def _allowed_names() -> dict[str, Any]:
+    """:data:`ALLOWED_NAMES`: names that may appear as bare identifiers."""
+    return {"t": time_symbol(), "pi": sympy.pi, "e": sympy.E}
+
+
+@functools.cache
+def _allowed_functions() -> dict[str, Callable[[Any], Any]]:
+    """:data:`ALLOWED_FUNCTIONS`: functions that may be called by bare name with one argument."""
+    return {name: getattr(sympy, name) for name in _FUNCTION_KEYS}
+
+
+_LAZY = {"T": time_symbol, "ALLOWED_NAMES": _allowed_names, "ALLOWED_FUNCTIONS": _allowed_functions}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = _LAZY[name]()
+        globals()[name] = value  # once made, a plain attribute
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 # Human-readable names for the node kinds that are rejected outright.
 _NODE_KINDS: dict[type, str] = {
@@ -198,9 +214,9 @@ class _Builder:
         raise self.fail(f"literal {self.piece(node)} is not allowed; use a number")
 
     def name(self, node: ast.Name) -> sympy.Expr:
-        if node.id in ALLOWED_NAMES:
-            return ALLOWED_NAMES[node.id]
-        if node.id in ALLOWED_FUNCTIONS:
+        if node.id in _NAME_KEYS:
+            return _allowed_names()[node.id]
+        if node.id in _FUNCTION_KEYS:
             raise self.fail(
                 f"function {node.id!r} must be called with one argument, e.g. {node.id}(t)"
             )
@@ -304,8 +320,8 @@ class _Builder:
                 f"{_ALLOWED_HINT}"
             )
         name = func.id
-        if name not in ALLOWED_FUNCTIONS:
-            if name in ALLOWED_NAMES:
+        if name not in _FUNCTION_KEYS:
+            if name in _NAME_KEYS:
                 raise self.fail(f"{name!r} in {self.piece(node)} is not a function; {_ALLOWED_HINT}")
             raise self.fail(f"unknown function {name!r} in {self.piece(node)}; {_ALLOWED_HINT}")
         if node.keywords:
@@ -324,7 +340,7 @@ class _Builder:
                 f"{self.piece(node)}"
             )
         argument = self.build(node.args[0])
-        value = ALLOWED_FUNCTIONS[name](argument)
+        value = _allowed_functions()[name](argument)
         if argument.is_number:
             # SymPy keeps e.g. asin(9) unevaluated, and it is complex: refuse it here.
             try:
@@ -367,7 +383,7 @@ def check_real_expression(expr: sympy.Expr, text: str) -> None:
             f"result {_shown(str(expr), 60)} is infinite or undefined (e.g. division by zero "
             "or log(0)); use a finite formula"
         )
-    others = expr.free_symbols - {T}
+    others = expr.free_symbols - {time_symbol()}
     if others:
         names = ", ".join(sorted(str(s) for s in others))
         raise fail(f"unknown symbol(s) {names}; {_ALLOWED_HINT}")

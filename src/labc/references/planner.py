@@ -24,11 +24,11 @@ from typing import Any
 
 import numpy as np
 import numpy.polynomial.polynomial as npoly
-import sympy
 from numpy.typing import ArrayLike
 
 from .base import MAX_ORDER, Reference, _check_order
-from .expression import T as TIME
+from ._lazy import sympy
+from .expression import time_symbol
 
 #: Relative regularisation of the planned sacrificed variable: eps = this * max |xi1_ref''|.
 PLAN_EPSILON_FRACTION = 0.3
@@ -137,6 +137,7 @@ class TruncatedPolynomial(Reference):
     def to_sympy(self) -> sympy.Expr:
         if self.coefficients.ndim != 1:
             raise ValueError("to_sympy needs a single (not batched) polynomial")
+        TIME = time_symbol()
         s = TIME / sympy.Float(self.scale)
         poly = sympy.Add(*(sympy.Float(float(c)) * s**k for k, c in enumerate(self.coefficients)))
         return sympy.Piecewise((poly, TIME < self.horizon), (sympy.Integer(0), True))

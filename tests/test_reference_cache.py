@@ -1,0 +1,95 @@
+"""The reference cache: a formula made once by SymPy is made again without it, to the same bits."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import labc
+from labc.compiled.programs import compile_references
+from labc.references import ExpressionReference, References, admissible_xi3
+from labc.references import cache as reference_cache
+
+T_GRID = np.linspace(0.0, 40.0, 401)
+ORDERS = {"xi1": 4, "xi3": 4, "xi2": 2}
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("LABC_CACHE_DIR", str(tmp_path))
+    return tmp_path
+
+
+def _same(a: ExpressionReference, b: ExpressionReference) -> None:
+    np.testing.assert_array_equal(a.derivatives(T_GRID), b.derivatives(T_GRID))
+    np.testing.assert_array_equal(a.derivatives(3.7), b.derivatives(3.7))
+    assert a.text == b.text and a.expr == b.expr and a.symbolic_derivatives == b.symbolic_derivatives
+
+
+def test_a_cached_formula_is_the_formula(cache_dir):
+    made = ExpressionReference("0.2*t + 12.8*sin(0.25*t)")
+    assert len(list(cache_dir.glob("expr-*.json"))) == 1
+    again = ExpressionReference("0.2*t + 12.8*sin(0.25*t)")
+    assert again._symbolic is None  # from the cache: SymPy not asked
+    import inspect
+
+    for f, g in zip(made._functions, again._functions):  # the code lambdify printed, run again
+        assert inspect.getsource(f) == inspect.getsource(g)
+    programs = [compile_references(References(xi1=r, xi3=r, xi2=r), ORDERS) for r in (made, again)]
+    np.testing.assert_array_equal(programs[0].ops, programs[1].ops)
+    np.testing.assert_array_equal(programs[0].consts, programs[1].consts)
+    _same(made, again)
+
+
+def test_a_cached_admissible_xi3_is_the_integral(cache_dir):
+    made = admissible_xi3("40 + 5e-5*t**2", "0.2*t + 12.8*sin(0.25*t)", 0.0, -1e-3)
+    again = admissible_xi3("40 + 5e-5*t**2", "0.2*t + 12.8*sin(0.25*t)", 0.0, -1e-3)
+    assert again._symbolic is None and len(list(cache_dir.glob("xi3-*.json"))) == 1
+    p = [compile_references(References(xi1=r, xi3=r), {"xi3": 4}) for r in (made, again)]
+    np.testing.assert_array_equal(p[0].ops, p[1].ops)
+    np.testing.assert_array_equal(p[0].consts, p[1].consts)
+    _same(made, again)
+    other = admissible_xi3("40 + 5e-5*t**2", "0.2*t + 12.8*sin(0.25*t)", 0.0, 0.0)  # another key
+    assert other._symbolic is not None
+
+
+def test_runs_with_a_warm_cache_give_the_same_files_without_sympy(cache_dir, tmp_path):
+    code = ("import sys, labc; sc = labc.load_scenario('paper-tracking'); r = labc.simulate(sc); "
+            "print('sympy' in sys.modules, r.csv_text() == open(sys.argv[1]).read() if len(sys.argv) > 1 else '')")
+    env = {**os.environ, "LABC_CACHE_DIR": str(cache_dir)}
+    first = labc.simulate(labc.load_scenario("paper-tracking"))  # fills the cache
+    (tmp_path / "first.csv").write_text(first.csv_text())
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "first.csv")], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == ["False", "True"]
+
+
+def test_an_unreadable_entry_is_a_miss_and_is_made_again(cache_dir):
+    ExpressionReference("1 + t**3")
+    (entry,) = cache_dir.glob("expr-*.json")
+    entry.write_text("{not json")
+    again = ExpressionReference("1 + t**3")
+    assert again._symbolic is not None  # made by SymPy
+    assert json.loads(entry.read_text())["parts"] == ["1 + t**3"]  # and kept again
+
+
+def test_an_empty_cache_dir_setting_turns_the_cache_off(monkeypatch, tmp_path):
+    monkeypatch.setenv("LABC_CACHE_DIR", "")
+    assert reference_cache.cache_dir() is None
+    ExpressionReference("2 + t**3")
+    assert ExpressionReference("2 + t**3")._symbolic is not None
+
+
+def test_formulas_that_need_scipy_are_not_kept(cache_dir):
+    import sympy
+
+    from labc.references.expression import T
+
+    ExpressionReference(sympy.erf(T) + T)  # not text: never kept
+    admissible_xi3("t**2", "exp(-t**2)", 0.0, 0.0)  # its integral names scipy.special.erf
+    assert not list(cache_dir.glob("xi3-*.json"))
