@@ -1,6 +1,7 @@
 """Benchmark: wall and CPU time of a short ``labc`` command, each run a fresh process.
 
-Run:  python benchmarks/bench_short.py [--repeats 5] [--before SRC] -- run paper-tracking --no-figures --out /tmp/r --force
+Run:  python benchmarks/bench_short.py [--repeats 5] [--before SRC] -- \
+          run paper-tracking --no-figures --out /tmp/r --force
 
 Runs ``python -m labc ARGS`` once to warm the caches (Numba's kernels, labc's reference
 cache), then ``--repeats`` times, and prints the median wall time and the median CPU time
