@@ -33,6 +33,36 @@ from labc.simulate.stops import StopRules, interrupted
 STEPS_PER_CALL = 2000
 
 
+def check_compilable(loop: ClosedLoop, method: str = "DOP853", batch: bool = False) -> None:
+    """Raise :class:`NotCompilable` when the compiled engine has no kernel for the loop or the method.
+
+    Cheap (no Numba import): :func:`labc.simulate` asks before it loads any kernel.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop to run.
+    method : str
+        The integration method of the run.
+    batch : bool
+        For the compiled batch engine (one epsilon per member allowed).
+    """
+    from labc.controllers.labc import LabcController
+    from labc.plants.chained_form import ChainedForm
+
+    if method != "DOP853":
+        raise NotCompilable(f"the compiled engine integrates with DOP853, not {method}")
+    c = loop.controller
+    if type(loop.plant) is not ChainedForm:
+        raise NotCompilable(f"plant {loop.plant.kind or type(loop.plant).__name__!r} has no compiled kernel")
+    if not isinstance(c, LabcController):
+        raise NotCompilable(f"controller {c.name or type(c).__name__!r} has no compiled kernel")
+    if c.derivatives != "exact":
+        raise NotCompilable("backward differences need the sampled engine")
+    if not batch and np.ndim(c.law.epsilon):
+        raise NotCompilable("one epsilon per batch member is not compiled one run at a time")
+
+
 def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The kernel parameters of a loop: (fparams, iparams), or :class:`NotCompilable`.
 
@@ -48,17 +78,10 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
         A batch of this many members: fparams gets one row per member (batched references
         and epsilon give each its own values); iparams, the same programs for all, one row.
     """
-    from labc.compiled import kernels as K
-    from labc.controllers.labc import LabcController
-    from labc.plants.chained_form import ChainedForm
+    check_compilable(loop, batch=members is not None)
+    from labc.compiled import kernels as K  # Numba is imported only for a loop that compiles
 
     c = loop.controller
-    if type(loop.plant) is not ChainedForm:
-        raise NotCompilable(f"plant {loop.plant.kind or type(loop.plant).__name__!r} has no compiled kernel")
-    if not isinstance(c, LabcController):
-        raise NotCompilable(f"controller {c.name or type(c).__name__!r} has no compiled kernel")
-    if c.derivatives != "exact":
-        raise NotCompilable("backward differences need the sampled engine")
     eps = np.asarray(c.law.epsilon, dtype=float)
     programs = compile_references(loop.references, K.REFERENCE_ORDERS)
     if members is None and (eps.ndim or programs.consts.ndim > 1):
@@ -114,13 +137,14 @@ def run_compiled(
         The loop (plant, controller, references) or the method has no compiled form.
     """
     options = options or ContinuousOptions()
-    if options.method != "DOP853":
-        raise NotCompilable(f"the compiled engine integrates with DOP853, not {options.method}")
+    check_compilable(loop, options.method)
+    fp, ip = compiled_parameters(loop)  # before the kernels load: a reference may not compile
+    import numba
+
     from labc.compiled import dop853
     from labc.compiled import kernels as K
     from labc.compiled.loops import labc_chained_check, labc_chained_rhs
 
-    fp, ip = compiled_parameters(loop)
     t0, t1 = float(t_span[0]), float(t_span[1])
     y = np.array(x0, dtype=float)
     y0 = y.copy()
@@ -128,7 +152,7 @@ def run_compiled(
         np.asarray(times, dtype=float)
     rules = StopRules(loop, t0, y0, t1, options.rtol, options.atol, options.divergence_bound, options.max_xi2_ez)
     simulator = {"kind": "continuous", "engine": "compiled", "method": "DOP853", "rtol": options.rtol,
-                 "atol": options.atol, "max_step": options.max_step}
+                 "atol": options.atol, "max_step": options.max_step, "numba": numba.__version__}
     y_out = np.empty((len(grid), len(y)))
     extra_t: list[float] = []
     extra_y: list[np.ndarray] = []
