@@ -94,3 +94,20 @@ def test_a_loop_without_a_kernel_runs_on_the_python_engine_and_says_so():
     assert any("compiled batch engine cannot run" in n for n in record.simulator["notes"])
     # xi1'' = u1 = 0: the state drifts at its initial rates.
     np.testing.assert_allclose(record.final_state[:, :3], x0[:, :3] + 1.0 * x0[:, 3:], rtol=1e-12, atol=1e-12)
+
+
+def test_the_stated_accuracy_is_the_error_of_the_final_states(study_case):
+    """The step-halving estimate against the error measured with a step 16 times smaller."""
+    sc, settings, options = study_case
+    states = S.sample_initial_states(settings, 5, seed=2)
+    loop = S.variant_loop(sc, settings, "planned", states)
+    x0 = loop.plant.from_chained(states)
+    coarse = BatchOptions(step=0.1, rtol=options.rtol, atol=options.atol, accuracy_members=4)
+    record = run_batch(loop, x0, (0.0, 40.0), coarse, engine="compiled")  # mid-plan: the state still moves
+    accuracy = record.simulator["accuracy"]
+    assert accuracy["members"] == 4 and accuracy["check_step"] == 0.05
+    fine = run_batch(loop, x0, (0.0, 40.0), BatchOptions(step=0.1 / 16, rtol=options.rtol, atol=options.atol),
+                     engine="compiled")
+    chosen = np.unique(np.linspace(0, 4, 4).astype(int))  # the members the check ran again
+    error = np.max(np.abs(record.final_state[chosen] - fine.final_state[chosen]))
+    assert 0.5 * error < accuracy["final_state_error"] < 2.0 * error

@@ -27,6 +27,8 @@ from labc.simulate.batch import BatchOptions, BatchRecord, run_batch
 from labc.simulate.loop import ClosedLoop
 
 VARIANTS = ("paper", "damped", "planned")
+#: Completed members of each variant run again with half the step: the accuracy stated in the report.
+ACCURACY_MEMBERS = 16
 
 
 
@@ -161,7 +163,7 @@ def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
     """The batch engine's settings of a study: its step and tolerance, the scenario's verdict tolerances."""
     sim = scenario.simulation
     return BatchOptions(step=settings.step, tolerance=settings.tolerance, divergence_bound=sim.divergence_bound,
-                        rtol=sim.rtol, atol=sim.atol)
+                        rtol=sim.rtol, atol=sim.atol, accuracy_members=ACCURACY_MEMBERS)
 
 
 def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,

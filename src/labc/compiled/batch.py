@@ -214,31 +214,35 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     names = (*loop.plant.state_names, *loop.plant.input_names)
     name = info.denominator if info is not None else "D"
 
-    def history(i: int) -> tuple:
-        k = int(k_now[i])
-        previous = (H[:, 2], H[:, 3]) if k > 0 else None
+    def history(first_step: bool) -> tuple:
+        """The python batch engine's step history, one step start per member (``k_now``)."""
+        previous = None if first_step else (H[:, 2], H[:, 3])
         step = SimpleNamespace(evaluation=SimpleNamespace(signals={name: DH[:, 0]}))
         step_new = SimpleNamespace(evaluation=SimpleNamespace(signals={name: DH[:, 1]}))
-        return (t0 + k * h, h, H[:, 0], H[:, 1], previous, step, step_new)
+        return (t0 + k_now * h, h, H[:, 0], H[:, 1], previous, step, step_new)
 
     def hand_back() -> None:
         """Judge the members that reached a zero or ran away, with the python batch engine's rules."""
-        for i in np.flatnonzero(code == AT_ZERO):
-            alive = np.zeros(B, dtype=bool)
-            alive[i] = True
-            PB._zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity, history(i),
-                              bounded, options)
-            if alive[i]:
-                zs = predicted[i]
-                zero_time[i] = zs[next_zero[i]].time if next_zero[i] < len(zs) else np.inf
-                code[i] = RESUME
-            else:
-                code[i] = STOPPED  # singular at the zero: the state stays the one before the step
+        at_zero = code == AT_ZERO
+        for first_step in (True, False):  # on the first step there is no step before to interpolate with
+            alive = at_zero & ((k_now == 0) == first_step)
+            if not alive.any():
+                continue
+            judged = alive.copy()
+            PB._zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity,
+                              history(first_step), bounded, options)
+            for i in np.flatnonzero(judged):
+                if alive[i]:
+                    zs = predicted[i]
+                    zero_time[i] = zs[next_zero[i]].time if next_zero[i] < len(zs) else np.inf
+                    code[i] = RESUME
+                else:
+                    code[i] = STOPPED  # singular at the zero: the state stays the one before the step
         for i in np.flatnonzero(code == RUNAWAY):
             k = int(k_now[i])
             t_bad = t0 if k < 0 else t0 + (k + 1) * h
             PB._runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity,
-                               None if k < 0 else history(i), bounded, options, t_bad,
+                               None if k < 0 else history(k == 0), bounded, options, t_bad,
                                np.concatenate([x[i], U[i]]), names)
             code[i] = STOPPED
 

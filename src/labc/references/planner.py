@@ -93,6 +93,11 @@ class TruncatedPolynomial(Reference):
         return TruncatedPolynomial(self.coefficients.reshape(-1, self.coefficients.shape[-1])[index], self.horizon,
                                    self.scale)
 
+    def select(self, indices: ArrayLike) -> "TruncatedPolynomial":
+        """The polynomials of the batch members ``indices`` (flat indices), as a batch in that order."""
+        flat = self.coefficients.reshape(-1, self.coefficients.shape[-1])
+        return TruncatedPolynomial(flat[np.asarray(indices, dtype=int)], self.horizon, self.scale)
+
     def derivatives(self, t: ArrayLike, order: int = MAX_ORDER) -> np.ndarray:
         order = _check_order(order)
         tt = np.asarray(t, dtype=np.float64)

@@ -57,6 +57,14 @@ class References:
         return References(xi1=pick(self.xi1), xi3=pick(self.xi3), xi2=pick(self.xi2), admissible=self.admissible,
                           starts_on_state=self.starts_on_state)
 
+    def select(self, indices: np.ndarray) -> "References":
+        """The references of the batch members ``indices``, in that order (a batch of ``len(indices)``)."""
+        def pick(ref: Reference | None) -> Reference | None:
+            return ref.select(indices) if getattr(ref, "batch_shape", ()) != () else ref
+
+        return References(xi1=pick(self.xi1), xi3=pick(self.xi3), xi2=pick(self.xi2), admissible=self.admissible,
+                          starts_on_state=self.starts_on_state)
+
     def __iter__(self):
         """``xi1, xi2, xi3 = references`` (xi2 may be None)."""
         return iter((self.xi1, self.xi2, self.xi3))

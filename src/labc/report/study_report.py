@@ -55,9 +55,15 @@ def table_note(result: StudyResult) -> str:
 
 
 def _engines(result: StudyResult) -> str:
-    """Which batch engine ran the variants, in words."""
+    """Which batch engine ran the variants, and the accuracy of their final states, in words."""
     used = sorted({rec.simulator.get("engine", "python") for rec in result.records.values()})
-    return "engine: " + ", ".join(used)
+    checks = [(name, rec.simulator.get("accuracy") or {}) for name, rec in result.records.items()]
+    stated = [f"{name} {a['final_state_error']:.1e}" for name, a in checks if a.get("final_state_error") is not None]
+    text = "engine: " + ", ".join(used)
+    if stated:
+        text += ("; estimated error of the final states, from the step halved on up to "
+                 f"{max(a['members'] for _, a in checks)} completed members: " + ", ".join(stated))
+    return text
 
 
 def write_study(result: StudyResult, out_dir: str | Path, command: str,
@@ -117,7 +123,8 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
     sc = result.scenario
     payload = {"command": command, "scenario": sc.to_dict(), "settings": settings_dict(s),
                "samples": result.samples, "seed": result.seed, "table": result.table(),
-               "engines": {name: {k: rec.simulator.get(k) for k in ("engine", "threads", "notes") if k in rec.simulator}
+               "engines": {name: {k: rec.simulator.get(k) for k in ("engine", "threads", "notes", "accuracy")
+                                  if k in rec.simulator}
                            for name, rec in result.records.items()},
                "metadata": run_metadata({"kind": "batch", "integrator": "RK4", "step": s.step})}
     js = out / "study.json"

@@ -18,7 +18,7 @@ inputs past the divergence bound stop a member as ``diverged``.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -48,6 +48,9 @@ class BatchOptions:
     rtol, atol : float
         Tolerances the zeros are judged at: those of the continuous runs the batch stands
         for, so that a member and a single run reach the same verdict.
+    accuracy_members : int
+        How many completed members are run again with half the step to estimate the error
+        of the final states (``simulator["accuracy"]``); 0: no check.
     """
 
     step: float = DEFAULT_BATCH_STEP
@@ -55,6 +58,7 @@ class BatchOptions:
     divergence_bound: float = DIVERGENCE_BOUND
     rtol: float = 1e-10
     atol: float = 1e-12
+    accuracy_members: int = 0
 
 
 @dataclass
@@ -143,6 +147,43 @@ def run_batch(
     """
     if engine not in ("python", "compiled"):
         raise ValueError(f"engine: {engine!r}; use 'python' or 'compiled'")
+    record = _run_batch(loop, initial_states, t_span, options, progress, engine)
+    if options.accuracy_members > 0 and not np.any(record.status == Status.INTERRUPTED.value):
+        record.simulator["accuracy"] = _step_halving(loop, np.asarray(initial_states, dtype=float), t_span, options,
+                                                     record, engine)
+    return record
+
+
+def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
+                  record: BatchRecord, engine: str) -> dict[str, Any]:
+    """The error of the final states, estimated on some completed members run again with half the step.
+
+    RK4 is of order 4: the error of the run with step h is about (x_h - x_{h/2}) 16/15.
+    ``relative`` divides it by the largest magnitude of the member's initial state.
+    """
+    done = np.flatnonzero(record.status == Status.COMPLETED.value)
+    chosen = done[np.unique(np.linspace(0, len(done) - 1, min(options.accuracy_members, len(done))).astype(int))] \
+        if len(done) else done
+    out: dict[str, Any] = {"method": "step halving (Richardson, order 4)", "members": len(chosen),
+                           "step": record.simulator.get("step"), "check_step": None, "final_state_error": None,
+                           "relative": None}
+    if not len(chosen):
+        return out
+    sub = ClosedLoop(loop.plant, loop.controller.members(chosen), loop.references.select(chosen), loop.task)
+    finer = replace(options, step=float(record.simulator["step"]) / 2, accuracy_members=0)
+    check = _run_batch(sub, x0[chosen], t_span, finer, None, engine)
+    both = check.status == Status.COMPLETED.value
+    if not both.any():
+        return out
+    diff = np.max(np.abs(record.final_state[chosen][both] - check.final_state[both]), axis=1) * 16 / 15
+    scale = np.maximum(np.max(np.abs(x0[chosen][both]), axis=1), np.finfo(float).tiny)
+    out.update(check_step=finer.step, final_state_error=float(np.max(diff)), relative=float(np.max(diff / scale)))
+    return out
+
+
+def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
+               progress: Callable[[int], None] | None, engine: str) -> BatchRecord:
+    """:func:`run_batch` without the accuracy check."""
     notes: list[str] = []
     if engine == "compiled":
         from labc.compiled.programs import NotCompilable
