@@ -295,8 +295,6 @@ def batch_figures(samples: int, repeats: int, study_samples: int) -> dict[str, A
     states = sample_initial_states(settings, samples, seed=0)  # the states run_study draws (seed 0)
     options = batch_options(sc, settings)
     # ---- the engines of the batch engine and of the study: read from their signatures --------
-    # run_batch and run_study take no engine= keyword on this branch: only the NumPy engine is
-    # measured. When they gain one, every engine it names is measured here, unchanged.
     batch_engines = supported_engines(run_batch, ENGINES)
     study_engines = supported_engines(run_study, ENGINES)
     out: dict[str, Any] = {"scenario": BATCH_SCENARIO, "duration": BATCH_DURATION, "samples": samples,
@@ -345,6 +343,41 @@ def batch_figures(samples: int, repeats: int, study_samples: int) -> dict[str, A
                              "variants": list(result.records), "wall_s": w, "cpu_s": c,
                              "runs_per_s": study_samples * len(result.records) * base.duration / 100.0 / w})
     return out
+
+
+def batch_accuracy_figures(samples: int, steps: Sequence[float] = (0.01, 0.02, 0.05, 0.1)) -> list[dict[str, Any]]:
+    """Compiled batch throughput against its stated accuracy: 100-s runs per wall second at each RK4 step.
+
+    The accuracy is the batch's own statement (``simulator["accuracy"]``: 16 completed
+    members run again with half the step), relative to the members' initial states.
+    """
+    from dataclasses import replace
+
+    from labc.analysis.study import batch_options, sample_initial_states, study_settings, variant_loop
+    from labc.simulate.batch import run_batch
+
+    base = labc.load_scenario(BATCH_SCENARIO)
+    sc = labc.scenario_from_dict({**base.to_dict(), "duration": BATCH_DURATION})
+    settings = study_settings(sc)
+    states = sample_initial_states(settings, samples, seed=0)
+    rows = []
+    for variant in ("damped", "planned"):
+        loop = variant_loop(sc, settings, variant, states)
+        x0 = loop.plant.from_chained(states)
+        for step in steps:
+            options = replace(batch_options(sc, settings), step=step, accuracy_members=16)
+            run_batch(loop, x0, (0.0, BATCH_DURATION), replace(options, accuracy_members=0),
+                      engine="compiled")  # warm-up
+            w = time.perf_counter()
+            record = run_batch(loop, x0, (0.0, BATCH_DURATION), replace(options, accuracy_members=0),
+                               engine="compiled")
+            w = time.perf_counter() - w
+            accuracy = run_batch(loop, x0, (0.0, BATCH_DURATION), options, engine="compiled").simulator["accuracy"]
+            rows.append({"variant": variant, "step": step, "wall_s": w,
+                         "runs_per_s": samples * BATCH_DURATION / 100.0 / w,
+                         "relative_error": accuracy["relative"], "absolute_error": accuracy["final_state_error"],
+                         "completed": record.fraction(labc.Status.COMPLETED)})
+    return rows
 
 
 # --- printing and plotting --------------------------------------------------------------------
@@ -488,6 +521,16 @@ def main(argv: Sequence[str] | None = None) -> None:
         print(f"{r['function']}(engine={r['engine']!r}) refused: {r['error']}")
     if batch["engines"] == ["python"]:
         print("run_batch and run_study take no engine= keyword here: the NumPy engine only")
+
+    accuracy_rows = batch_accuracy_figures(samples)
+    print(f"\ncompiled batch engine, {samples} runs of {BATCH_DURATION:g} s: throughput against the accuracy it "
+          "states (final states, step halved on 16 members, relative to the initial state)")
+    print(f"{'variant':8s} {'step s':>7s} {'wall s':>8s} {'100-s runs/s':>13s} {'rel. error':>11s} {'completed':>10s}")
+    for r in accuracy_rows:
+        rel = "n/a" if r["relative_error"] is None else f"{r['relative_error']:.1e}"
+        print(f"{r['variant']:8s} {r['step']:7g} {r['wall_s']:8.2f} {r['runs_per_s']:13.0f} {rel:>11s} "
+              f"{r['completed']:10.1%}")
+    batch["accuracy"] = accuracy_rows
 
     compile_s = None
     if not args.quick:
