@@ -242,16 +242,17 @@ def _P(T: float, power: int) -> np.ndarray:
 
 
 def _trim(c: np.ndarray, n: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """``polyutils.trimseq`` on every row: drop trailing zeros (of either sign), keep at least one."""
+    """``polyutils.trimseq`` on every row: drop trailing zeros (of either sign), keep at least one.
+
+    ``n``: the lengths before trimming (default: the full width); entries beyond are +0.0.
+    """
     R, W = c.shape
-    idx = np.arange(W)
-    keep = c != 0  # NaN counts as non-zero, as in trimseq
-    if n is not None:
-        keep &= idx < n[:, None]
-    last = np.where(keep, idx, -1).max(axis=1, initial=-1)
-    m = np.maximum(last + 1, 1)
+    nonzero = c != 0  # NaN counts as non-zero, as in trimseq; the +0.0 padding does not
+    m = np.where(nonzero.any(axis=1), W - np.argmax(nonzero[:, ::-1], axis=1), 1)
     width = int(m.max(initial=1))
-    out = np.where(idx[:width] < m[:, None], c[:, :width], 0.0)  # +0.0 beyond the length
+    if n is not None and width == W and np.array_equal(m, n):
+        return c, n  # nothing to trim (the usual case: no trailing zero)
+    out = np.where(np.arange(width) < m[:, None], c[:, :width], 0.0)  # +0.0 beyond the length
     return out, m
 
 
@@ -472,7 +473,7 @@ def _plan_rows(x: np.ndarray, v: np.ndarray, T: float, A: np.ndarray) -> dict[st
     return {"r1": r1, "q": q, "r3": r3, "w": w, "ok": ok, "failures": failures}
 
 
-def _grid_peak(c: np.ndarray, grid: np.ndarray, chunk: int = 256) -> np.ndarray:
+def _grid_peak(c: np.ndarray, grid: np.ndarray, chunk: int = 128) -> np.ndarray:
     """``np.abs(npoly.polyval(grid, c[r])).max()`` for every row r (in chunks that stay in cache)."""
     out = np.empty(c.shape[0])
     for start in range(0, c.shape[0], chunk):
@@ -533,20 +534,23 @@ def plan_rest_to_rest(xi0: ArrayLike, xi_dot0: ArrayLike, horizon: float,
     # Row i * K + k: member i with its k-th candidate excursion.
     rows = _plan_rows(np.repeat(x_all, K, axis=0), np.repeat(v_all * T, K, axis=0), 1.0, amplitudes.reshape(-1))
     ok = rows["ok"].reshape(B, K)
-    q, nq = rows["q"]
-    peak_q = np.full(B * K, np.nan)
-    feasible = np.flatnonzero(rows["ok"])
-    peak_q[feasible] = _grid_peak(q[feasible], grid)
+    q = rows["q"][0]
+    q = q.reshape(B, K, q.shape[-1])
     size = np.abs(amplitudes)
-    peak_q = peak_q.reshape(B, K)
-    cost = np.where(peak_q > size, peak_q, size)  # max(abs(A), peak), as Python's max
-    # The first candidate, then each one clearly cheaper than the best so far.
+    # The first candidate, then each one clearly cheaper than the best so far. The peak of
+    # xi2_ref (a Horner on the grid, most of the work) is only evaluated for the candidates
+    # that could be taken: cost = max(|A|, peak) >= |A| cannot be cheaper when |A| alone is not.
     best = np.full(B, -1)
     best_cost = np.zeros(B)
     for k in range(K):
-        take = ok[:, k] & ((best < 0) | (cost[:, k] < best_cost * (1 - 1e-9)))
-        best = np.where(take, k, best)
-        best_cost = np.where(take, cost[:, k], best_cost)
+        threshold = best_cost * (1 - 1e-9)
+        open_ = ok[:, k] & ~((best >= 0) & (size[:, k] >= threshold))
+        rows_k = np.flatnonzero(open_)
+        peak = _grid_peak(q[rows_k, k], grid)
+        cost = np.where(peak > size[rows_k, k], peak, size[rows_k, k])  # max(abs(A), peak), as Python's max
+        take = (best[rows_k] < 0) | (cost < threshold[rows_k])
+        best[rows_k[take]] = k
+        best_cost[rows_k[take]] = cost[take]
     # The member-by-member loop stops at the first member without a plan (or whose data made
     # numpy raise): the same error, from the same member.
     failed = best < 0
