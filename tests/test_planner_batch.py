@@ -205,12 +205,19 @@ EDGE = [
 ]
 
 
+# The 1e150 member's xi3 has coefficients near 1e300: TruncatedPolynomial's derivative tables
+# overflow (to inf, in both planners alike).
+OVERFLOW = pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning")
+
+
+@OVERFLOW
 @pytest.mark.parametrize("xi, xi_dot", EDGE)
 @pytest.mark.parametrize("excursion", [None, 0.5, -2.0])
 def test_edge_members_alone(xi, xi_dot, excursion):
     assert_identical(xi, xi_dot, 20.0, excursion)
 
 
+@OVERFLOW
 def test_edge_members_in_one_batch():
     xi, xi_dot = np.array([e[0] for e in EDGE]), np.array([e[1] for e in EDGE])
     assert_identical(xi, xi_dot, 20.0)
