@@ -182,7 +182,7 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     progress : callable, optional
         ``progress(variant, index, total_steps)`` returns a callback taking a step count
         (the CLI passes a progress bar).
-    engine : {"compiled", "python"}
+    engine : {"compiled", "auto", "python"}
         The batch engine (:func:`labc.simulate.batch.run_batch`): the same steps, rules and
         metrics either way; the compiled one runs the members on every core.
 

@@ -136,8 +136,8 @@ def run_batch(
         Step, tolerances, bound.
     progress : callable, optional
         Called with the number of steps done since the previous call.
-    engine : {"python", "compiled"}
-        ``"compiled"``: the members in a Numba kernel on every core
+    engine : {"python", "compiled", "auto"}
+        ``"compiled"`` (or ``"auto"``, as :func:`labc.simulate` names it): the members in a Numba kernel on every core
         (:func:`labc.compiled.batch.run_batch_compiled`: the same steps, rules and metrics);
         a loop it cannot run runs here, and ``simulator["notes"]`` says why.
 
@@ -145,8 +145,8 @@ def run_batch(
     -------
     BatchRecord
     """
-    if engine not in ("python", "compiled"):
-        raise ValueError(f"engine: {engine!r}; use 'python' or 'compiled'")
+    if engine not in ("auto", "python", "compiled"):
+        raise ValueError(f"engine: {engine!r}; use 'auto', 'python' or 'compiled'")
     record = _run_batch(loop, initial_states, t_span, options, progress, engine)
     if options.accuracy_members > 0 and not np.any(record.status == Status.INTERRUPTED.value):
         record.simulator["accuracy"] = _step_halving(loop, np.asarray(initial_states, dtype=float), t_span, options,
@@ -185,7 +185,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                progress: Callable[[int], None] | None, engine: str) -> BatchRecord:
     """:func:`run_batch` without the accuracy check."""
     notes: list[str] = []
-    if engine == "compiled":
+    if engine in ("auto", "compiled"):
         from labc.compiled.programs import NotCompilable
 
         try:
@@ -319,10 +319,11 @@ def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, q
     The members are judged together, a zero each, until none has another zero in its step.
     """
     h = history[1]
-    pending = list(np.flatnonzero(alive))
+    pending = np.flatnonzero(alive).tolist()
+    ends = np.broadcast_to(np.asarray(history[0], dtype=float) + h, next_zero.shape).tolist()  # each step's end
     while pending:
-        rows = [i for i in pending
-                if next_zero[i] < len(predicted[i]) and predicted[i][next_zero[i]].time <= _step_start(history, i) + h]
+        index = next_zero.tolist()  # plain lists: this runs for every member at every step of the python engine
+        rows = [i for i in pending if index[i] < len(predicted[i]) and predicted[i][index[i]].time <= ends[i]]
         if not rows:
             return
         judged = _judge_members(loop, [predicted[i][next_zero[i]] for i in rows], rows, history, options)
