@@ -111,3 +111,18 @@ def test_the_stated_accuracy_is_the_error_of_the_final_states(study_case):
     chosen = np.unique(np.linspace(0, 4, 4).astype(int))  # the members the check ran again
     error = np.max(np.abs(record.final_state[chosen] - fine.final_state[chosen]))
     assert 0.5 * error < accuracy["final_state_error"] < 2.0 * error
+
+
+def test_a_study_with_a_variant_that_has_no_accuracy_check_still_writes_its_report(tmp_path):
+    """An interrupted variant skips the step-halving check: the report says what it has."""
+    from labc.analysis.study import run_study
+    from labc.report.study_report import write_study
+
+    data = labc.load_scenario("study-positioning").to_dict()
+    sc = labc.scenario_from_dict({**data, "duration": 10.0, "study": {**data["study"], "plan_horizon": 8.0}})
+    result = run_study(sc, samples=6, seed=1)
+    assert all("accuracy" in r.simulator for r in result.records.values())
+    del result.records["planned"].simulator["accuracy"]  # as after Ctrl-C
+    write_study(result, tmp_path, "labc study test")
+    text = (tmp_path / "study.md").read_text()
+    assert "engine: compiled" in text

@@ -62,7 +62,7 @@ def _engines(result: StudyResult) -> str:
     text = "engine: " + ", ".join(used)
     if stated:
         text += ("; estimated error of the final states, from the step halved on up to "
-                 f"{max(a['members'] for _, a in checks)} completed members: " + ", ".join(stated))
+                 f"{max(a.get('members', 0) for _, a in checks)} completed members: " + ", ".join(stated))
     return text
 
 
