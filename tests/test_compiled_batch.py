@@ -126,3 +126,22 @@ def test_a_study_with_a_variant_that_has_no_accuracy_check_still_writes_its_repo
     write_study(result, tmp_path, "labc study test")
     text = (tmp_path / "study.md").read_text()
     assert "engine: compiled" in text
+
+
+def test_the_first_study_is_told_the_kernels_compile(tmp_path):
+    """With an empty Numba cache the batch kernel is reported missing (labc study then says it compiles)."""
+    import os
+    import subprocess
+    import sys
+
+    from labc.compiled.batch import kernels_cached
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+    code = "from labc.compiled.batch import kernels_cached; print(kernels_cached())"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+    sc = labc.load_scenario("paper-tracking")
+    loop = closed_loop(sc)
+    run_batch(loop, np.array([sc.initial_state], dtype=float), (0.0, 0.1), BatchOptions(step=0.01),
+              engine="compiled")
+    assert kernels_cached()  # the kernel that just ran is in this process's cache folder

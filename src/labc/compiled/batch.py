@@ -19,6 +19,7 @@ engines give the same statuses, stop times and zeros, and the same metrics.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from types import SimpleNamespace
 
 import numba
@@ -159,6 +160,18 @@ def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zer
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
             _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
                     row_index, counts, bands)
+
+
+def kernels_cached() -> bool:
+    """Whether Numba's disk cache holds the batch kernel (False: its first call compiles it, about a minute).
+
+    True when it cannot tell (the check reads Numba's cache locator, not a public interface).
+    """
+    try:
+        folder = Path(advance_members._cache._cache_path)
+    except AttributeError:
+        return True
+    return any(folder.glob("batch.advance_members-*.nbi"))
 
 
 def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, float], options=None,
