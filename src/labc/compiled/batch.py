@@ -186,16 +186,13 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
         The loop has no compiled form, or its zeros cannot be predicted.
     """
     from labc.analysis.metrics import SETTLING_FRACTION, RunSummary
+    from labc.compiled.engine import compiled_parameters
     from labc.outcome import Status
     from labc.simulate import batch as PB
 
     options = options or PB.BatchOptions()
-    x = np.array(initial_states, dtype=float)
-    if x.ndim != 2 or x.shape[1] != loop.plant.n_states:
-        raise ValueError(f"initial_states: expected shape (B, {loop.plant.n_states}), got {x.shape}")
+    x = PB.checked_states(loop, initial_states)
     B = x.shape[0]
-    from labc.compiled.engine import compiled_parameters
-
     fp, ip = compiled_parameters(loop, members=B)
     summary = RunSummary.for_loop(loop, (B,), options.tolerance)
     missing = [n for n in summary.row_names if n not in SIGNAL_INDEX]

@@ -181,6 +181,14 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
     return out
 
 
+def checked_states(loop: ClosedLoop, initial_states: np.ndarray) -> np.ndarray:
+    """The initial states as a float array of shape (B, n_states) (ValueError naming the shape otherwise)."""
+    x = np.array(initial_states, dtype=float)
+    if x.ndim != 2 or x.shape[1] != loop.plant.n_states:
+        raise ValueError(f"initial_states: expected shape (B, {loop.plant.n_states}), got {x.shape}")
+    return x
+
+
 def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
                progress: Callable[[int], None] | None, engine: str) -> BatchRecord:
     """:func:`run_batch` without the accuracy check."""
@@ -194,9 +202,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
             return run_batch_compiled(loop, initial_states, t_span, options, progress)
         except NotCompilable as exc:
             notes.append(f"the compiled batch engine cannot run this loop ({exc}): it ran on the python engine")
-    x = np.array(initial_states, dtype=float)
-    if x.ndim != 2 or x.shape[1] != loop.plant.n_states:
-        raise ValueError(f"initial_states: expected shape (B, {loop.plant.n_states}), got {x.shape}")
+    x = checked_states(loop, initial_states)
     B = x.shape[0]
     t0, t1 = float(t_span[0]), float(t_span[1])
     n_steps = max(1, int(np.ceil((t1 - t0) / options.step - 1e-9)))
