@@ -1,6 +1,6 @@
 """Benchmark: the engines side by side, in one process, on the paper's 100-s tracking run.
 
-Run:  python benchmarks/bench_engines.py [--repeats 7] [--plot docs/figures/performance-tolerance.png]
+Run:  python benchmarks/bench_engines.py [--repeats 7] [--plot docs/images/performance-tolerance.png]
       python benchmarks/bench_engines.py --quick          # under a minute once Numba's cache is warm
 
 Prints medians of CPU time (after one warm-up run each; the engines take turns within every
