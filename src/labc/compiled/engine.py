@@ -163,13 +163,7 @@ def run_compiled(
         y_all = np.vstack([y_out[:i_out], *[e[None, :] for e in extra_y]]) if extra_y else y_out[:i_out]
         if len(t_all) == 0:
             t_all, y_all = np.array([t0]), y0[None, :]
-        with np.errstate(all="ignore"):
-            signals = loop.signals(t_all, y_all, loop.evaluate(t_all, y_all))
-        from labc.outcome import Status
-
-        status = Status.COMPLETED if stopped is None else stopped.status
-        return RunRecord(signals=signals, status=status, stop=stopped, zeros=rules.seen, notes=rules.notes,
-                         simulator=simulator)
+        return rules.record(t_all, y_all, stopped, simulator)
 
     def stop_row(t: float, state: np.ndarray) -> None:
         last = extra_t[-1] if extra_t else (grid[i_out - 1] if i_out else -np.inf)

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from labc.outcome import Status, Stop
+from labc.outcome import Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
 from labc.simulate.record import DIVERGENCE_BOUND, RunRecord
 from labc.simulate.stops import StopRules, interrupted
@@ -156,11 +156,7 @@ def run_continuous(
     def record(stopped: Stop | None) -> RunRecord:
         t_all = np.concatenate(rows_t) if rows_t else np.array([t0])
         y_all = np.vstack(rows_y) if rows_y else y0[None, :]
-        with np.errstate(all="ignore"):
-            signals = loop.signals(t_all, y_all, loop.evaluate(t_all, y_all))
-        status = Status.COMPLETED if stopped is None else stopped.status
-        return RunRecord(signals=signals, status=status, stop=stopped, zeros=rules.seen, notes=rules.notes,
-                         simulator=simulator)
+        return rules.record(t_all, y_all, stopped, simulator)
 
     def stop_row(t: float, y: np.ndarray) -> None:
         if not rows_t or rows_t[-1][-1] < t:

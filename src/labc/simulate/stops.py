@@ -18,7 +18,7 @@ import numpy as np
 from labc.analysis.crossings import Zero, approach_window, find_zeros, may_stop_run, stops_run
 from labc.outcome import Status, Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
-from labc.simulate.record import divergence_stop, first_bad, judge, judge_ahead, singular_stop
+from labc.simulate.record import RunRecord, divergence_stop, first_bad, judge, judge_ahead, singular_stop
 
 #: Explicit methods (their failure advice differs from the implicit ones').
 EXPLICIT = ("RK45", "RK23", "DOP853")
@@ -79,6 +79,14 @@ class StopRules:
     def watches_ratio(self) -> bool:
         """True when the law divides by a signal it does not bound: the guard and zero checks apply."""
         return self.info is not None and not self.bounded
+
+    def record(self, t: np.ndarray, y: np.ndarray, stopped: Stop | None, simulator: dict) -> RunRecord:
+        """The run's record: every signal at the output rows ``(t, y)``, its stop, zeros and notes."""
+        with np.errstate(all="ignore"):
+            signals = self.loop.signals(t, y, self.loop.evaluate(t, y))
+        status = Status.COMPLETED if stopped is None else stopped.status
+        return RunRecord(signals=signals, status=status, stop=stopped, zeros=self.seen, notes=self.notes,
+                         simulator=simulator)
 
     def _judged(self, z: Zero, t: float, y: np.ndarray) -> Zero:
         return judge(self.loop, z, t, y, self.rtol, self.atol)
