@@ -282,17 +282,26 @@ def supported_engines(func: Callable[..., Any], default: Sequence[str] = ("pytho
     return tuple(default)
 
 
-def batch_figures(samples: int, repeats: int, study_samples: int) -> dict[str, Any]:
-    """Wall and CPU time of ``run_batch`` per variant and engine, and of ``run_study``."""
-    from labc.analysis.study import (batch_options, run_study, sample_initial_states, study_settings,
-                                     variant_loop)
-    from labc.simulate import ENGINES
-    from labc.simulate.batch import run_batch
+def batch_case(samples: int) -> tuple[Any, Any, Any, np.ndarray]:
+    """The batch benchmark's scenario (shipped, and cut to BATCH_DURATION), study settings and states.
+
+    The states are those ``run_study`` draws (seed 0).
+    """
+    from labc.analysis.study import sample_initial_states, study_settings
 
     base = labc.load_scenario(BATCH_SCENARIO)
     sc = labc.scenario_from_dict({**base.to_dict(), "duration": BATCH_DURATION})
     settings = study_settings(sc)
-    states = sample_initial_states(settings, samples, seed=0)  # the states run_study draws (seed 0)
+    return base, sc, settings, sample_initial_states(settings, samples, seed=0)
+
+
+def batch_figures(samples: int, repeats: int, study_samples: int) -> dict[str, Any]:
+    """Wall and CPU time of ``run_batch`` per variant and engine, and of ``run_study``."""
+    from labc.analysis.study import batch_options, run_study, variant_loop
+    from labc.simulate import ENGINES
+    from labc.simulate.batch import run_batch
+
+    base, sc, settings, states = batch_case(samples)
     options = batch_options(sc, settings)
     # ---- the engines of the batch engine and of the study: read from their signatures --------
     batch_engines = supported_engines(run_batch, ENGINES)
@@ -353,13 +362,10 @@ def batch_accuracy_figures(samples: int, steps: Sequence[float] = (0.01, 0.02, 0
     """
     from dataclasses import replace
 
-    from labc.analysis.study import batch_options, sample_initial_states, study_settings, variant_loop
+    from labc.analysis.study import batch_options, variant_loop
     from labc.simulate.batch import run_batch
 
-    base = labc.load_scenario(BATCH_SCENARIO)
-    sc = labc.scenario_from_dict({**base.to_dict(), "duration": BATCH_DURATION})
-    settings = study_settings(sc)
-    states = sample_initial_states(settings, samples, seed=0)
+    _, sc, settings, states = batch_case(samples)
     rows = []
     for variant in ("damped", "planned"):
         loop = variant_loop(sc, settings, variant, states)
