@@ -1,4 +1,4 @@
-"""Plants: the :class:`Plant` contract, the registry, and the second-order chained form."""
+"""Plants: the :class:`Plant` contract, the registry, the second-order chained form and machines that reduce to it."""
 
 from labc.plants.base import CHAINED_INPUT_NAMES, CHAINED_STATE_NAMES, PLANTS, Plant, register_plant
 from labc.plants.chained_form import (
@@ -8,6 +8,9 @@ from labc.plants.chained_form import (
     chained_form_rhs,
     zero_order_hold_step,
 )
+from labc.plants.hovercraft import Hovercraft
+from labc.plants.planar import PLANAR_STATE_NAMES, PlanarMachine
+from labc.plants.ppr import PPRManipulator
 
 __all__ = [
     "CHAINED_INPUT_NAMES",
@@ -16,6 +19,10 @@ __all__ = [
     "STATE_NAMES",
     "STATE_SIZE",
     "ChainedForm",
+    "Hovercraft",
+    "PLANAR_STATE_NAMES",
+    "PPRManipulator",
+    "PlanarMachine",
     "Plant",
     "chained_form_rhs",
     "register_plant",

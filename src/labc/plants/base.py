@@ -147,6 +147,32 @@ class Plant(ABC):
         """Chained inputs ``(u1, u2)`` produced by plant inputs ``u`` at plant state ``x``."""
         raise NotImplementedError(f"plant {self.kind or type(self).__name__!r} has no input map to (u1, u2)")
 
+    # -- where the plant's map holds ---------------------------------------------------------
+    @property
+    def validity(self) -> str | None:
+        """Where the plant's map to chained coordinates holds, in words (None: everywhere)."""
+        return None
+
+    def validity_margin(self, x: np.ndarray) -> np.ndarray | None:
+        """A margin positive while state ``x`` is where the map holds, zero at the border (None: no border).
+
+        The engines stop a run whose margin reaches zero, with status ``left_region``,
+        at the located time and with :meth:`left_region_message`.
+        """
+        return None
+
+    def left_region_message(self, t: float, x: np.ndarray) -> str:
+        """One line for a run that left the region at ``t`` with state ``x``."""
+        return f"the plant left the region where its map holds ({self.validity}) at t = {t:.4f} s"
+
+    def meaning(self) -> dict[str, str]:
+        """What the chained coordinates, inputs and the denominator D are on this plant, in words."""
+        return {}
+
+    def describe(self) -> dict[str, object]:
+        """The plant's kind and parameters (result metadata)."""
+        return {"kind": self.kind, **{k: getattr(self, k) for k in self.parameters if hasattr(self, k)}}
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
 
