@@ -47,7 +47,7 @@ def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 def test_exit_codes_are_one_per_status():
     assert EXIT_CODES == {Status.COMPLETED: 0, Status.FAILED: 1, Status.SINGULAR: 3, Status.DIVERGED: 4,
-                          Status.INTERRUPTED: 130}
+                          Status.LEFT_REGION: 5, Status.INTERRUPTED: 130}
 
 
 def test_completed_run_exits_0(tmp_path, capsys):

@@ -2,7 +2,8 @@
 
 Exit codes (one per status of :mod:`labc.outcome`): 0 completed; 1 failed (the integrator
 gave up, or results could not be written); 2 bad input (file, key, type, value or option),
-with a one-line message on stderr; 3 singular; 4 diverged; 130 interrupted (Ctrl-C). A run
+with a one-line message on stderr; 3 singular; 4 diverged; 5 left_region (a machine left the
+region where its map to the chained form holds); 130 interrupted (Ctrl-C). A run
 that did not complete still writes what it computed.
 """
 

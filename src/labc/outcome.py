@@ -13,6 +13,9 @@ singular       3      a real zero crossing of the controller's denominator
                       (LABC: D = xi1'') where the numerator (N) does not vanish
 diverged       4      a value became non-finite, or a state, error or input
                       passed its documented bound (which one, and when, is said)
+left_region    5      the plant left the region where its map to the chained form
+                      holds (a machine's passive angle reached its limit): when and
+                      where is said
 interrupted    130    stopped by the user (Ctrl-C); the data up to then are kept
 =============  =====  ==========================================================
 
@@ -34,6 +37,7 @@ class Status(str, Enum):
     FAILED = "failed"
     SINGULAR = "singular"
     DIVERGED = "diverged"
+    LEFT_REGION = "left_region"
     INTERRUPTED = "interrupted"
 
     def __str__(self) -> str:
@@ -46,6 +50,7 @@ EXIT_CODES: dict[Status, int] = {
     Status.FAILED: 1,
     Status.SINGULAR: 3,
     Status.DIVERGED: 4,
+    Status.LEFT_REGION: 5,
     Status.INTERRUPTED: 130,
 }
 #: Exit code for bad input (file, key, value or option).
@@ -64,7 +69,8 @@ class Stop:
         Never ``COMPLETED``.
     time : float
         When it happened, seconds: for ``singular``, the located zero crossing of the
-        denominator; for ``diverged``, the first time the quantity passed its bound.
+        denominator; for ``diverged``, the first time the quantity passed its bound; for
+        ``left_region``, the located time the plant reached the border of its map's region.
     message : str
         One line for people: what happened, where, and what to try.
     quantity : str or None

@@ -21,7 +21,7 @@ import numpy as np
 from labc import limits
 from labc.controllers import CONTROLLER_OPTIONS, CONTROLLERS, GAIN_NAMES, PAPER_LAW, SACRIFICED_RULES, Controller, Gains, LawOptions
 from labc.errors import ScenarioError
-from labc.plants import PLANTS, ChainedForm, Plant
+from labc.plants import PLANTS, ChainedForm, PlanarMachine, Plant
 from labc.references import ExpressionError, References, to_reference
 from labc.references.planner import RestToRestPlan
 from labc.shipped import shipped_scenarios
@@ -48,8 +48,10 @@ LAW_KEYS = ("sacrificed", "epsilon")
 LIMIT_KEYS = ("u1", "u2")
 STUDY_KEYS = ("xi_low", "xi_high", "xi_dot_low", "xi_dot_high", "variants", "damped_epsilon", "plan_horizon",
               "step", "tolerance")
-INITIAL_KEYS = ("xi", "xi_dot")
-REFERENCE_KEYS = ("xi1", "xi2", "xi3", "xi3_initial")
+INITIAL_KEYS = ("xi", "xi_dot", "q", "q_dot")
+REFERENCE_KEYS = ("xi1", "xi2", "xi3", "xi3_initial", "p_x", "p_y")
+#: Reference keys of a machine's point P (``PlanarMachine.point_outputs``): xi1 = p_x - lam, xi3 = p_y.
+POINT_KEYS = ("p_x", "p_y")
 SIMULATION_KEYS = (
     "method",
     "rtol",
@@ -146,6 +148,8 @@ class Scenario:
     controller: str = "labc"
     plant: dict[str, Any] = field(default_factory=lambda: {"kind": "chained"})
     controllers: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: The initial state as written in the plant's own coordinates (``[initial] q``, ``q_dot``), if it was.
+    initial_physical: dict[str, list[float]] | None = None
 
     def controller_options(self, name: str) -> dict[str, Any]:
         """The ``[controllers.NAME]`` table as written (empty when absent); the controller's factory validates it."""
@@ -200,7 +204,8 @@ class Scenario:
             "controller": self.controller,
             "plant": dict(self.plant),
             "duration": self.duration,
-            "initial": {"xi": list(self.xi0), "xi_dot": list(self.xi_dot0)},
+            "initial": (dict(self.initial_physical) if self.initial_physical is not None else
+                        {"xi": list(self.xi0), "xi_dot": list(self.xi_dot0)}),
             "simulation": sim,
         }
         if self.gains is not None:
@@ -348,14 +353,10 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     duration = _number(source, "duration", data["duration"], positive=True)
     plant = _validate_plant(source, data.get("plant", {"kind": "chained"}))
 
-    initial = _table(source, "initial", data["initial"], INITIAL_KEYS)
-    if "xi" not in initial:
-        raise _fail(source, "initial.xi", "missing", "add xi = [xi1, xi2, xi3] at t = 0")
-    xi0 = _triple(source, "initial.xi", initial["xi"])
-    xi_dot0 = _triple(source, "initial.xi_dot", initial.get("xi_dot", [0.0, 0.0, 0.0]))
+    xi0, xi_dot0, initial_physical = _validate_initial(source, data["initial"], plant)
 
     gains = _validate_gains(source, data.get("gains")) if "gains" in data or controller == "labc" else None
-    reference = _validate_reference(source, task, data.get("reference"))
+    reference = _validate_reference(source, task, data.get("reference"), plant)
     simulation = _validate_simulation(source, data.get("simulation", {}))
     _check_run_length(source, duration, simulation, data.get("study"))
     plan = _validate_plan(source, task, data.get("plan"), duration)
@@ -375,6 +376,7 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         plan=plan,
         controller=controller,
         plant=plant,
+        initial_physical=initial_physical,
     )
     law = _validate_law(source, scenario, law_given, input_limits)
     study = data.get("study")
@@ -450,7 +452,78 @@ def _validate_plant(source: str, table: Any) -> dict[str, Any]:
     for key in cls.parameters:
         if key in table:
             out[key] = _number(source, f"plant.{key}", table[key])
+    _built_plant(source, out)  # the constructor's own checks (a positive mass, ...) now, with the file's name
     return out
+
+
+def _built_plant(source: str, table: dict[str, Any]) -> Plant:
+    """The plant of a validated ``[plant]`` table; its constructor's ValueError becomes a ScenarioError."""
+    try:
+        return PLANTS[table["kind"]](**{k: v for k, v in table.items() if k != "kind"})
+    except ValueError as exc:
+        text = str(exc)
+        key, _, problem = text.partition(": ")
+        if not key.startswith("plant."):
+            key, problem = "plant", text
+        raise _fail(source, key, problem, "see docs/machines.md for each machine's parameters") from None
+
+
+def _validate_initial(source: str, table: Any, plant_table: dict[str, Any]
+                      ) -> tuple[tuple[float, float, float], tuple[float, float, float], dict[str, list[float]] | None]:
+    """The chained initial state, from ``xi``/``xi_dot`` or (a machine) its own ``q``/``q_dot``.
+
+    Returns the chained position and rate and, when the state was given in the plant's
+    coordinates, those as written (``to_dict`` writes them back).
+    """
+    initial = _table(source, "initial", table, INITIAL_KEYS)
+    plant = _built_plant(source, plant_table)
+    kind = plant_table["kind"]
+    physical = "q" in initial or "q_dot" in initial
+    if physical and plant.is_chained:
+        raise _fail(source, "initial.q", f"plant {kind!r} has the chained coordinates as its state",
+                    "write xi = [xi1, xi2, xi3] and xi_dot = [...] instead")
+    if physical and ("xi" in initial or "xi_dot" in initial):
+        raise _fail(source, "initial", "gives both q (the machine's coordinates) and xi (chained ones)",
+                    "keep one of them")
+    if not physical:
+        if "xi" not in initial:
+            raise _fail(source, "initial.xi", "missing", "add xi = [xi1, xi2, xi3] at t = 0"
+                        + ("" if plant.is_chained else " (or the machine's q = [...] and q_dot = [...])"))
+        xi0 = _triple(source, "initial.xi", initial["xi"])
+        xi_dot0 = _triple(source, "initial.xi_dot", initial.get("xi_dot", [0.0, 0.0, 0.0]))
+        if not plant.is_chained:
+            _check_region(source, "initial.xi", plant, plant.from_chained(np.array([*xi0, *xi_dot0])))
+        return xi0, xi_dot0, None
+    half = plant.n_states // 2
+    names = plant.state_names
+    if "q" not in initial:
+        raise _fail(source, "initial.q", "missing", f"add q = [{', '.join(names[:half])}] at t = 0")
+    q = _vector(source, "initial.q", initial["q"], names[:half])
+    q_dot = _vector(source, "initial.q_dot", initial.get("q_dot", [0.0] * half), names[half:])
+    x0 = np.array([*q, *q_dot])
+    _check_region(source, "initial.q", plant, x0)
+    xi = plant.to_chained(x0)
+    if not np.all(np.isfinite(xi)):
+        raise _fail(source, "initial.q", "maps to a non-finite chained state", "check the angle and rates")
+    xi_t = tuple(float(v) for v in xi)
+    return xi_t[:3], xi_t[3:], {"q": list(q), "q_dot": list(q_dot)}  # type: ignore[return-value]
+
+
+def _vector(source: str, key: str, value: Any, names: tuple[str, ...]) -> tuple[float, ...]:
+    """A list of one number per name (a machine's coordinates or rates)."""
+    if not isinstance(value, list) or len(value) != len(names):
+        raise _fail(source, key, f"expected a list of {len(names)} numbers, got {limits.shown(value)}",
+                    f"write [{', '.join(names)}]")
+    return tuple(_number(source, f"{key}[{i}]", v) for i, v in enumerate(value))
+
+
+def _check_region(source: str, key: str, plant: Plant, x0: np.ndarray) -> None:
+    """An initial state where the plant's map to the chained form does not hold is bad input."""
+    margin = plant.validity_margin(x0)
+    if margin is not None and not float(np.min(margin)) > 0:
+        state = ", ".join(f"{n} = {v:.6g}" for n, v in zip(plant.state_names, x0))
+        raise _fail(source, key, f"the machine starts at {state}, outside the region where its map to the chained "
+                    f"form holds ({plant.validity})", "start within it, or raise plant.theta_max (below pi/2)")
 
 
 def _validate_gains(source: str, table: Any) -> Gains:
@@ -515,7 +588,7 @@ def _validate_law(source: str, scenario: Scenario, law: dict[str, Any], input_li
     return LawOptions(sacrificed=rule, epsilon=epsilon, u1_max=u_max.get("u1"), u2_max=u_max.get("u2"))
 
 
-def _validate_reference(source: str, task: str, table: Any) -> dict[str, Any]:
+def _validate_reference(source: str, task: str, table: Any, plant_table: dict[str, Any]) -> dict[str, Any]:
     if task == "positioning":
         if table:
             raise _fail(
@@ -527,7 +600,7 @@ def _validate_reference(source: str, task: str, table: Any) -> dict[str, Any]:
         raise _fail(source, "reference", "missing", "tracking needs a [reference] table with xi1 and xi2 or xi3")
     table = _table(source, "reference", table, REFERENCE_KEYS)
     out: dict[str, Any] = {}
-    for key in ("xi1", "xi2", "xi3"):
+    for key in ("xi1", "xi2", "xi3", *POINT_KEYS):
         if key in table:
             value = table[key]
             if isinstance(value, bool) or not isinstance(value, (int, float, str)):
@@ -537,6 +610,22 @@ def _validate_reference(source: str, task: str, table: Any) -> dict[str, Any]:
             if isinstance(value, (int, float)):
                 value = _number(source, f"reference.{key}", value)
             out[key] = value
+    point = [k for k in POINT_KEYS if k in out]
+    if point:
+        if not isinstance(_built_plant(source, plant_table), PlanarMachine):
+            raise _fail(source, f"reference.{point[0]}", f"plant {plant_table['kind']!r} has no point P to steer",
+                        "give xi1 and xi3 (or xi2), or use a machine: [plant] kind = 'ppr' or 'hovercraft'")
+        chained = [k for k in ("xi1", "xi2", "xi3") if k in out]
+        if chained:
+            raise _fail(source, f"reference.{chained[0]}", "mixed with the point's path p_x, p_y",
+                        "give either p_x and p_y (the path of the machine's point P) or xi1 and xi3")
+        missing = [k for k in POINT_KEYS if k not in out]
+        if missing:
+            raise _fail(source, f"reference.{missing[0]}", "missing", "give both p_x and p_y, in metres")
+        if "xi3_initial" in table:
+            raise _fail(source, "reference.xi3_initial", "only used when xi3 is built from xi1 and xi2",
+                        "delete it")
+        return out
     if "xi1" not in out:
         raise _fail(source, "reference.xi1", "missing", 'add xi1 = "<expression in t>"')
     if "xi2" not in out and "xi3" not in out:
@@ -626,6 +715,9 @@ def _build_references(scenario: Scenario) -> References:
 
     # One worker process does the symbolic work of every expression (labc.limits).
     with limits.worker_session():
+        if "p_x" in ref:  # the path of a machine's point P: its chained outputs by the machine's own map
+            xi1, xi3 = scenario.build_plant().chained_outputs(parsed("p_x"), parsed("p_y"))
+            return References(xi1=xi1, xi2=None, xi3=xi3)
         xi1 = parsed("xi1")
         xi2 = parsed("xi2") if "xi2" in ref else None
         if "xi3" in ref:
@@ -678,7 +770,7 @@ def check_references(scenario: Scenario, points: int = REFERENCE_CHECK_POINTS) -
     ScenarioError
         Naming the reference, the first bad time and the fix.
     """
-    if scenario.task != "tracking":
+    if scenario.task != "tracking" and scenario.plan is None:
         return
     refs = scenario.references()
     t = np.linspace(0.0, scenario.duration, points)
@@ -687,28 +779,57 @@ def check_references(scenario: Scenario, points: int = REFERENCE_CHECK_POINTS) -
         ref = refs.get(name)
         if ref is None:
             continue
-        key = f"reference.{name}" if name in scenario.reference else "reference (xi3 built from xi1 and xi2)"
+        key = _reference_key(scenario, name)
         values[name] = _check_finite(scenario, key, ref, order, t)
-    if refs.xi2 is not None:
-        return
+    if refs.xi2 is None:
+        xi2 = _check_derived_xi2(scenario, t, values)
+        values["xi2"] = np.stack([xi2, np.gradient(xi2, t)])  # its rate only places the machine (theta')
+    plant = scenario.build_plant()
+    if not plant.is_chained:
+        xi_ref = np.stack([values[n][i] for i in (0, 1) for n in ("xi1", "xi2", "xi3")], axis=-1)
+        margin = plant.validity_margin(plant.from_chained(xi_ref))
+        if margin is not None and not np.all(margin > 0):
+            i = int(np.flatnonzero(~(margin > 0))[0])
+            angle = float(np.degrees(np.arctan(xi_ref[i, 1])))
+            raise _fail(scenario.source, _reference_key(scenario, "xi1"),
+                        f"the references ask the machine for xi2_ref = tan theta = {xi_ref[i, 1]:.4g} (theta = "
+                        f"{angle:.1f} deg) at t = {t[i]:.6g} s, outside the region where its map holds "
+                        f"({plant.validity})", "give a path whose heading stays within the limit")
+
+
+def _reference_key(scenario: Scenario, name: str) -> str:
+    """The scenario key a chained reference comes from (a machine's point path p_x, p_y when given so)."""
+    if scenario.plan is not None:
+        return "plan"
+    if "p_x" in scenario.reference:
+        return {"xi1": "reference.p_x", "xi3": "reference.p_y"}.get(name, "reference (p_x, p_y)")
+    return f"reference.{name}" if name in scenario.reference else "reference (xi3 built from xi1 and xi2)"
+
+
+def _check_derived_xi2(scenario: Scenario, t: np.ndarray, values: dict[str, np.ndarray]) -> np.ndarray:
+    """xi2_ref = xi3_ref'' / xi1_ref'' on the grid, refused where undefined or past the divergence bound."""
     d1 = values["xi1"][2]
+    key = _reference_key(scenario, "xi1")
     sign = np.sign(d1)
     bad = (d1 == 0) | (sign != sign[0])
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
-        raise _fail(scenario.source, "reference.xi1",
+        fix = ("give a path whose x acceleration p_x'' keeps one sign" if "p_x" in scenario.reference else
+               "give reference.xi2 instead of xi3 (xi3 is then built admissible), all three references, or an "
+               "xi1 whose second derivative keeps one sign")
+        raise _fail(scenario.source, key,
                     f"xi1_ref'' = {d1[i] + 0.0:.3g} at t = {t[i]:.6g} s, so xi2_ref = xi3_ref''/xi1_ref'' is undefined there",
-                    "give reference.xi2 instead of xi3 (xi3 is then built admissible), all three references, or an "
-                    "xi1 whose second derivative keeps one sign")
+                    fix)
     with np.errstate(all="ignore"):
         xi2 = values["xi3"][2] / d1
     peak = float(np.max(np.abs(xi2)))
     if peak > scenario.simulation.divergence_bound:
         i = int(np.argmax(np.abs(xi2)))
-        raise _fail(scenario.source, "reference.xi1",
+        raise _fail(scenario.source, key,
                     f"xi2_ref = xi3_ref''/xi1_ref'' reaches {peak:.3g} at t = {t[i]:.6g} s, past "
                     f"simulation.divergence_bound = {scenario.simulation.divergence_bound:.3g}",
                     "give reference.xi2 instead of xi3, or an xi1 whose second derivative stays away from zero")
+    return xi2
 
 
 def load_scenario(path: str | Path) -> Scenario:

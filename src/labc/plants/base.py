@@ -52,6 +52,8 @@ class Plant(ABC):
         columns of results.
     hold_substeps : int
         Runge-Kutta sub-steps of the default :meth:`hold_step`.
+    validity_signal : str or None
+        The state a ``left_region`` stop reports (the PPR arm's ``theta``).
     parameters : tuple of str
         Names of the constructor's keyword arguments a scenario's ``[plant]`` table may set.
     """
@@ -61,6 +63,8 @@ class Plant(ABC):
     state_names: tuple[str, ...] = ()
     input_names: tuple[str, ...] = ()
     hold_substeps: int = 16
+    #: The state reported when a run leaves the region where the map holds (None: no region).
+    validity_signal: str | None = None
 
     @property
     def n_states(self) -> int:
@@ -164,6 +168,10 @@ class Plant(ABC):
     def left_region_message(self, t: float, x: np.ndarray) -> str:
         """One line for a run that left the region at ``t`` with state ``x``."""
         return f"the plant left the region where its map holds ({self.validity}) at t = {t:.4f} s"
+
+    def left_region_advice(self) -> str:
+        """What to try after a run left the region (the end of its message)."""
+        return "start within the region, or give references that stay in it"
 
     def meaning(self) -> dict[str, str]:
         """What the chained coordinates, inputs and the denominator D are on this plant, in words."""

@@ -55,6 +55,7 @@ class Hovercraft(PlanarMachine):
     parameters = ("m", "J", "d", "theta_max")
     point_name: ClassVar[str] = "chained point"
     point_outputs: ClassVar[tuple[str, str]] = ("p_x", "p_y")
+    angle_name: ClassVar[str] = "heading"
 
     def __init__(self, m: float = 2.0, J: float = 0.1, d: float = 0.0, theta_max: float = DEFAULT_THETA_MAX) -> None:
         self.m = positive("m", m)

@@ -57,9 +57,12 @@ class PlanarMachine(Plant):
     """
 
     state_names = PLANAR_STATE_NAMES
+    validity_signal = "theta"
     lam: float = 0.0
     theta_max: float = DEFAULT_THETA_MAX
     point_name: ClassVar[str] = "P"
+    #: What theta is on the machine, for messages.
+    angle_name: ClassVar[str] = "angle"
     #: Scenario names of the coordinates of P (references may be given in them).
     point_outputs: ClassVar[tuple[str, str]] = ("p_x", "p_y")
 
@@ -159,6 +162,14 @@ class PlanarMachine(Plant):
         th = x[..., 2]
         return np.stack([x[..., 0] + self.lam * np.cos(th), x[..., 1] + self.lam * np.sin(th)], axis=-1)
 
+    def chained_outputs(self, p_x: Any, p_y: Any) -> tuple[Any, Any]:
+        """(xi1, xi3) of the point P at ``(p_x, p_y)``: ``(p_x - lam, p_y)``.
+
+        Works on numbers, arrays and :class:`~labc.references.Reference` objects alike (a
+        path of P given in a scenario becomes the references of xi1 and xi3 this way).
+        """
+        return p_x - self.lam, p_y
+
     # -- where the map holds ----------------------------------------------------------------
     @property
     def validity(self) -> str:
@@ -170,11 +181,13 @@ class PlanarMachine(Plant):
 
     def left_region_message(self, t: float, x: np.ndarray) -> str:
         th = float(np.asarray(x, dtype=float)[..., 2].reshape(-1)[0])
-        return (f"the passive angle theta reached {th:+.4f} rad ({np.degrees(th):+.1f} deg) at t = {t:.4f} s, "
+        return (f"the {self.angle_name} theta reached {th:+.4f} rad ({np.degrees(th):+.1f} deg) at t = {t:.4f} s, "
                 f"the limit theta_max = {self.theta_max:g} rad of the chained-form map (xi2 = tan theta = "
-                f"{np.tan(th):.3g}; the forces that keep the chained form grow as 1/cos theta): the controller "
-                "asked for a heading the machine cannot follow; try a reference or initial state with a smaller "
-                "xi2, or raise plant.theta_max (below pi/2)")
+                f"{np.tan(th):.3g}; the forces that keep the chained form grow as 1/cos theta)")
+
+    def left_region_advice(self) -> str:
+        return ("the controller asked for a heading the machine cannot follow: try a path or initial state that "
+                "needs a smaller xi2 = tan theta, a [plan], or raise plant.theta_max (below pi/2)")
 
     # -- the chained quantities in words ----------------------------------------------------
     def meaning(self) -> dict[str, str]:

@@ -67,6 +67,7 @@ class PPRManipulator(PlanarMachine):
     input_names = ("F1", "F2")
     point_name: ClassVar[str] = "centre of percussion"
     point_outputs: ClassVar[tuple[str, str]] = ("p_x", "p_y")
+    angle_name: ClassVar[str] = "passive angle"
 
     def __init__(self, m1: float = 1.0, m2: float = 1.0, m3: float = 0.5, I3: float = 0.01, l: float = 0.2,
                  theta_max: float = DEFAULT_THETA_MAX) -> None:

@@ -243,7 +243,7 @@ def plot_result(result, kind: str = "states"):
     panels = _panels(result, kind)
     if not panels:
         raise ValueError(f"kind {kind!r}: this result has no such signals (columns: {', '.join(result.columns)})")
-    stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged") else None
+    stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged", "left_region") else None
     symlog = result.status.value == "diverged"
     with plt.rc_context(STYLE):
         fig, axes = plt.subplots(len(panels), 1, figsize=(6.0, 1.9 * len(panels) + 0.4), sharex=True,
@@ -286,7 +286,7 @@ def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",
     out_dir = Path(out_dir)
     name = result.scenario.get("name", "run")
     note = _run_note(result)
-    stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged") else None
+    stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged", "left_region") else None
     symlog = result.status.value == "diverged"
     files: list[Path] = []
     for kind in ("states", "inputs"):

@@ -45,9 +45,10 @@ LABELS = {
 }  # fmt: skip
 #: Colour of each status in the status figure.
 STATUS_COLORS = {"completed": "#4c9a4c", "failed": "#7f7f7f", "singular": "#d62728", "diverged": "#9467bd",
-                 "interrupted": "#d9d9d9"}
+                 "left_region": "#ff7f0e", "interrupted": "#d9d9d9"}
 #: Marker of each status that did not complete, drawn over every other figure.
 STATUS_MARKERS = {"singular": ("x", "k", "singular"), "diverged": ("^", "#9467bd", "diverged"),
+                  "left_region": ("v", "#ff7f0e", "left region"),
                   "failed": ("s", "#555555", "failed"), "interrupted": (".", "#555555", "not run")}
 #: Most panels of one figure of a grid of more than two parameters.
 MAX_PANELS = 16

@@ -265,6 +265,8 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                 # A member stopped at a zero in this step keeps its state from before the zero.
                 newly = (status == Status.SINGULAR.value) & (stop_time >= t)
                 x_new[newly] = x[newly]
+            if loop.has_region:
+                _left_region(loop, x, x_new, t, h, alive, status, stop_time, quantity)
             diverged(t + h, x_new, step_new.u, (t, h, x, k1, previous, step, step_new))
             with np.errstate(all="ignore"):
                 summary.update({key: v[None] for key, v in loop.signals(t + h, x_new, step_new).items()}, alive)
@@ -286,6 +288,23 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                        zeros=seen, final_state=x,
                        simulator={"kind": "batch", "engine": "python", "integrator": "RK4", "step": h, "members": B,
                                   "verdict_rtol": options.rtol, "verdict_atol": options.atol, "notes": notes})
+
+
+def _left_region(loop: ClosedLoop, x: np.ndarray, x_new: np.ndarray, t: float, h: float, alive: np.ndarray,
+                 status: np.ndarray, stop_time: np.ndarray, quantity: np.ndarray) -> None:
+    """Stop the members whose plant left its map's region in this step (the time from the margin, interpolated).
+
+    A member stopped here keeps its state from before the step.
+    """
+    m_new = loop.region_margin(x_new)
+    out = alive & ~(m_new > 0)
+    if not out.any():
+        return
+    m_old = loop.region_margin(x[out])
+    status[out], quantity[out] = Status.LEFT_REGION.value, loop.plant.validity_signal
+    stop_time[out] = t + h * m_old / (m_old - m_new[out])
+    alive[out] = False
+    x_new[out] = x[out]
 
 
 def _hermite(x0: np.ndarray, f0: np.ndarray, x1: np.ndarray, f1: np.ndarray, h: float, s: float) -> np.ndarray:

@@ -13,6 +13,8 @@ Stepping itself (rather than calling ``solve_ivp``) lets it, after every step:
   approaching: ``abs(xi2_ez)`` passing ``max_xi2_ez`` next to a predicted zero. The same
   threshold tripping far from any zero is a large but finite xi2_ez: the run says so in a
   note and goes on;
+* stop where a plant leaves the region where its map to the chained form holds (a
+  machine's passive angle at its limit), located on the step's dense output;
 * keep everything computed so far when the user presses Ctrl-C (status ``interrupted``)
   or the wall-time limit is reached (status ``failed``).
 """
@@ -29,7 +31,7 @@ import numpy as np
 
 from labc.outcome import Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
-from labc.simulate.record import DIVERGENCE_BOUND, RunRecord
+from labc.simulate.record import DIVERGENCE_BOUND, RunRecord, region_stop
 from labc.simulate.stops import StopRules, interrupted
 
 #: The ``simulation.method`` names (``METHODS``, the SciPy solvers behind them, is built on
@@ -195,12 +197,19 @@ def run_continuous(
                 return record(rules.failed(t_f, y_f, t_prev, y_old, solver.message, options.method))
             t_old, t_new, y_new = float(solver.t_old), float(solver.t), np.array(solver.y)
             sol = solver.dense_output()
-            for z in rules.passed(t_old, t_new, sol):  # zeros of the denominator this step went over
+            t_border = rules.border_crossed(t_old, t_new, y_new, sol)  # the plant left its map's region
+            for z in rules.passed(t_old, t_new if t_border is None else t_border, sol):  # zeros this step went over
                 stop = rules.judge_passed(z, sol, t_old, y_old)
                 if stop is not None:
                     take_outputs(sol, z.time, inclusive=False)
                     stop_row(t_old, y_old)
                     return record(stop)
+            if t_border is not None:
+                take_outputs(sol, t_border)
+                y_border = sol(t_border)
+                stop_row(t_border, y_border)
+                return record(region_stop(loop, t_border, y_border, detected_at=t_new,
+                                          zero=rules.zero_ahead(t_border, t1)))
             take_outputs(sol, t_new)
             stop = rules.after_step(t_old, y_old, t_new, y_new, evals.at(t_new, y_new))
             if stop is not None:

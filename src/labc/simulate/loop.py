@@ -126,6 +126,15 @@ class ClosedLoop:
             return ()
         return ("xi1", "xi2", "xi3") if self.task == "positioning" else self.error_names
 
+    def region_margin(self, x: np.ndarray) -> np.ndarray | None:
+        """The plant's validity margin at loop states ``x`` (positive inside; None: the map holds everywhere)."""
+        return self.plant.validity_margin(self.split(x)[0])
+
+    @property
+    def has_region(self) -> bool:
+        """True when the plant's map to the chained form holds only in a region (a machine's angle limit)."""
+        return type(self.plant).validity_margin is not Plant.validity_margin
+
     # -- evaluation ----------------------------------------------------------------------
     def reference_derivatives(self, t: float | np.ndarray) -> dict[str, np.ndarray | None]:
         """The references and derivatives the controller asks for, at ``t``."""

@@ -7,6 +7,7 @@ every engine.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -73,6 +74,48 @@ def divergence_stop(t: float, name: str, value: float, bound: float, state: np.n
                 f"(try other gains or initial state; raise simulation.divergence_bound if such "
                 f"values are genuine)", quantity=name, value=value, detected_at=float(t),
                 state=[float(v) for v in np.ravel(state)])
+
+
+def region_stop(loop: Any, t: float, state: np.ndarray, detected_at: float | None = None,
+                zero: Zero | None = None) -> Stop:
+    """The :class:`Stop` of a run whose plant reached the border of its map's region at ``t`` (state there).
+
+    ``zero``: the controller's next predicted zero of its denominator, when it is close
+    enough to be what drove the plant there (the message says so).
+    """
+    plant = loop.plant
+    x = np.ravel(loop.split(np.asarray(state, dtype=float))[0])
+    name = plant.validity_signal
+    value = float(x[plant.state_names.index(name)]) if name in plant.state_names else None
+    message = plant.left_region_message(float(t), x)
+    details: dict[str, Any] = {"validity": plant.validity}
+    if zero is not None:
+        info = loop.controller.singularity
+        message += (f"; {info.denominator} has a predicted zero at t = {zero.time:.4f} s, "
+                    f"{zero.time - t:.3g} s later, where {info.ratio} = {info.numerator}/{info.denominator} grows "
+                    "without bound: the controller's singularity is what drives the machine to the limit")
+        details["next_zero"] = zero.time
+    message += f"; {plant.left_region_advice()}"
+    return Stop(Status.LEFT_REGION, float(t), message, quantity=name, value=value,
+                detected_at=float(t if detected_at is None else detected_at), state=[float(v) for v in np.ravel(state)],
+                details=details)
+
+
+def border_time(margin: Callable[[float], float], t_in: float, t_out: float) -> float:
+    """Where a margin positive at ``t_in`` and not at ``t_out`` reaches zero, by bisection (to rounding).
+
+    The time returned has a positive margin (the last instant inside), within rounding of the border.
+    """
+    a, b = float(t_in), float(t_out)
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        if m <= a or m >= b:
+            break
+        if margin(m) > 0:
+            a = m
+        else:
+            b = m
+    return a
 
 
 def singular_stop(loop: Any, zero: Zero, detected_at: float, state: np.ndarray, den: float | None,

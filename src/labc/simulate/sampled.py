@@ -27,8 +27,10 @@ from labc.simulate.loop import ClosedLoop, LoopStep
 from labc.simulate.record import (
     DIVERGENCE_BOUND,
     RunRecord,
+    border_time,
     divergence_stop,
     first_bad,
+    region_stop,
     rounding,
     sample_zeros,
     singular_stop,
@@ -144,6 +146,9 @@ def run_sampled(
     last = n - 1
     last_definite = -1
     every = max(1, n // 100)
+    if loop.has_region and not float(np.min(loop.region_margin(X[0]))) > 0:
+        n = 0  # the plant starts outside its map's region: no sample is taken
+        stop, status, last = region_stop(loop, t0, X[0]), Status.LEFT_REGION, 0
     try:
         for k in range(n):
             with np.errstate(all="ignore"):
@@ -184,6 +189,10 @@ def run_sampled(
                 break
             if k + 1 < n:
                 X[k + 1] = loop.hold_step(float(t[k]), X[k], step, float(t[k + 1] - t[k]))
+                if loop.has_region and not float(np.min(loop.region_margin(X[k + 1]))) > 0:
+                    stop, status, last = _left_region(loop, float(t[k]), X[k], step, float(t[k + 1] - t[k])), \
+                        Status.LEFT_REGION, k
+                    break
             if progress is not None and k % every == 0:
                 progress(float(t[k]))
     except KeyboardInterrupt:
@@ -209,3 +218,12 @@ def run_sampled(
                  "output_step": options.output_step}
     return RunRecord(signals=signals, status=status, stop=stop, zeros=zeros, simulator=simulator,
                      summary_signals=every_sample if stride > 1 else None)
+
+
+def _left_region(loop: ClosedLoop, t: float, x: np.ndarray, step: LoopStep, h: float) -> Stop:
+    """The stop of a run whose plant left its map's region during the hold from ``t``: located within it."""
+    def margin(s: float) -> float:
+        return float(np.min(loop.region_margin(loop.hold_step(t, x, step, s - t))))
+
+    tb = border_time(margin, t, t + h)
+    return region_stop(loop, tb, loop.hold_step(t, x, step, tb - t), detected_at=t + h)

@@ -18,7 +18,8 @@ import numpy as np
 from labc.analysis.crossings import Zero, approach_window, find_zeros, may_stop_run, stops_run
 from labc.outcome import Status, Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
-from labc.simulate.record import RunRecord, divergence_stop, first_bad, judge, judge_ahead, singular_stop
+from labc.simulate.record import (RunRecord, border_time, divergence_stop, first_bad, judge, judge_ahead, region_stop,
+                                  singular_stop)
 
 #: Explicit methods (their failure advice differs from the implicit ones').
 EXPLICIT = ("RK45", "RK23", "DOP853")
@@ -65,6 +66,7 @@ class StopRules:
     def __init__(self, loop: ClosedLoop, t0: float, y0: np.ndarray, t1: float, rtol: float, atol: float,
                  bound: float, guard: float) -> None:
         self.loop = loop
+        self.t0 = t0
         self.info = loop.controller.singularity
         self.bounded = self.info is None or self.info.bounded
         self.rtol, self.atol, self.bound, self.guard = rtol, atol, bound, guard
@@ -100,8 +102,10 @@ class StopRules:
 
     # -- the start -------------------------------------------------------------------------
     def at_start(self, t0: float, y0: np.ndarray, first: LoopStep) -> Stop | None:
-        """A zero at the very start that the law cannot pass, or a runaway initial state."""
+        """A plant outside its map's region, a zero at the very start that the law cannot pass, or a runaway."""
         loop = self.loop
+        if loop.has_region and not float(np.min(loop.region_margin(y0))) > 0:
+            return region_stop(loop, t0, y0)
         if self.watches_ratio:
             D0, N0 = _signal(first, self.info.denominator), _signal(first, self.info.numerator)
             start = [z for z in self.upcoming if z.time <= t0 and z.kind != "crossing"]
@@ -121,7 +125,27 @@ class StopRules:
             self.upcoming.remove(z)
         return None
 
+    def zero_ahead(self, t: float, t1: float) -> Zero | None:
+        """The next predicted zero after ``t`` when it comes within 5 % of the run's span (None otherwise)."""
+        later = [z for z in self.upcoming if z.time >= t]
+        if not self.watches_ratio or not later:
+            return None
+        z = min(later, key=lambda z: z.time)
+        return z if z.time - t <= 0.05 * max(t1 - self.t0, 1.0) else None
+
     # -- after a step ------------------------------------------------------------------------
+    def border_crossed(self, t_old: float, t_new: float, y_new: np.ndarray,
+                       dense: Callable[[float], np.ndarray]) -> float | None:
+        """When, within the step, the plant reached the border of its map's region (None: it did not).
+
+        Located on the step's dense output to rounding; the zeros of the denominator after
+        that time are not the run's (it stops there).
+        """
+        loop = self.loop
+        if not loop.has_region or float(np.min(loop.region_margin(y_new))) > 0:
+            return None
+        return border_time(lambda s: float(np.min(loop.region_margin(dense(s)))), t_old, t_new)
+
     def passed(self, t_old: float, t_new: float, dense: Callable[[float], np.ndarray]) -> list[Zero]:
         """The zeros of the denominator in (t_old, t_new], taken off the list of upcoming ones."""
         if self.info is None:
