@@ -290,8 +290,11 @@ def _print_prediction(sc, pred) -> None:
         verdict = ("STOPS AT t = 0: D = 0 at the start, so xi2_ez = N/D has no value; the run stops at once "
                    "(exit 3). Start off D = 0 (another xi1 or xi1'), change k10, k11, or use a [plan]")
     elif stop is not None and doubtful is None:
-        verdict = (f"SINGULAR at t = {stop.time:.4f} s: the continuous run stops there (labc run exits 3). Remedies: "
-                   "labc design --search, a [plan], law.sacrificed = 'damped', or a sampled controller")
+        machine = sc.build_plant().validity is not None
+        where = (" or, where the machine's angle reaches plant.theta_max first, just before it as left_region "
+                 "(exit 5)" if machine else "")
+        verdict = (f"SINGULAR at t = {stop.time:.4f} s: the continuous run stops there (labc run exits 3){where}. "
+                   "Remedies: labc design --search, a [plan], law.sacrificed = 'damped', or a sampled controller")
     elif doubtful is not None:
         n_text = "undefined" if doubtful.numerator is None else f"{doubtful.numerator:.3e}"
         e_text = "n/a" if doubtful.numerator_noise is None or not np.isfinite(doubtful.numerator_noise) else \

@@ -288,6 +288,9 @@ def predict(scenario: Scenario, scan_points: int = SCAN_POINTS) -> Prediction:
     at_start = bool(not bounded and D[0] == 0.0 and judged and judged[0].time == 0.0)
     if at_start:
         notes.append("D = 0 at t = 0: the paper's xi2_ez = N/D has no value to start from, so a run stops at once")
+    meaning = scenario.build_plant().crossing_meaning()
+    if meaning is not None and judged:
+        notes.append(meaning)
     return Prediction(
         scenario=scenario.name, task=scenario.task, law=scenario.law.sacrificed, duration=T, zeros=judged,
         bounded=bounded, min_abs_D=min_abs_D, min_abs_D_time=min_time,

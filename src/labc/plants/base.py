@@ -173,9 +173,9 @@ class Plant(ABC):
         """What to try after a run left the region (the end of its message)."""
         return "start within the region, or give references that stay in it"
 
-    def meaning(self) -> dict[str, str]:
-        """What the chained coordinates, inputs and the denominator D are on this plant, in words."""
-        return {}
+    def crossing_meaning(self) -> str | None:
+        """What a zero of LABC's D = xi1'' means on this plant, in words (None: the chained form itself)."""
+        return None
 
     def describe(self) -> dict[str, object]:
         """The plant's kind and parameters (result metadata)."""

@@ -190,17 +190,13 @@ class PlanarMachine(Plant):
                 "needs a smaller xi2 = tan theta, a [plan], or raise plant.theta_max (below pi/2)")
 
     # -- the chained quantities in words ----------------------------------------------------
-    def meaning(self) -> dict[str, str]:
-        """What the chained coordinates and inputs are on this machine (``labc analyze`` prints it)."""
-        p = self.point_name
-        return {
-            "xi1": f"x of the {p} minus lam = {self.lam:.4g} m",
-            "xi2": "tan theta",
-            "xi3": f"y of the {p}",
-            "u1": f"acceleration of the {p} along x",
-            "D": f"the {p}'s acceleration along x: at D = 0 it is at rest along x or accelerating along y "
-                 "only, and LABC's virtual xi2 = N/D asks for theta = +-pi/2",
-        }
+    def crossing_meaning(self) -> str:
+        """What a zero of LABC's D = xi1'' means on this machine (``labc analyze`` prints it)."""
+        return (f"on the {self.kind} machine D = xi1'' is the acceleration of its {self.point_name} along x; at a "
+                f"zero of D where N does not vanish, xi2_ez = N/D asks for xi2 = tan theta -> +-infinity, a "
+                f"{self.angle_name} of +-90 deg: a continuous run stops with status left_region (exit 5) when "
+                f"|theta| reaches plant.theta_max = {self.theta_max:g} rad ({np.degrees(self.theta_max):.1f} deg), "
+                "just before the zero")
 
     def describe(self) -> dict[str, Any]:
         """The machine's parameters and derived lengths (result metadata)."""
