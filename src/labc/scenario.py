@@ -37,7 +37,7 @@ SINGULARITY_ACTIONS = ("stop", "continue")
 
 TOP_KEYS = (
     "name", "description", "task", "controller", "plant", "duration", "initial", "gains", "reference", "plan", "law",
-    "limits", "simulation", "study", "controllers",
+    "limits", "simulation", "study", "controllers", "noise",
 )  # fmt: skip
 #: Default bound on the computing time of one continuous run, seconds (``simulation.wall_time``).
 DEFAULT_WALL_TIME = 900.0
@@ -49,6 +49,8 @@ LIMIT_KEYS = ("u1", "u2")
 STUDY_KEYS = ("xi_low", "xi_high", "xi_dot_low", "xi_dot_high", "variants", "damped_epsilon", "plan_horizon",
               "step", "tolerance")
 INITIAL_KEYS = ("xi", "xi_dot", "q", "q_dot")
+#: ``[noise]``: standard deviations of the measurement noise (machine: q, q_dot; chained form: xi, xi_dot), seed.
+NOISE_KEYS = ("q", "q_dot", "xi", "xi_dot", "seed")
 REFERENCE_KEYS = ("xi1", "xi2", "xi3", "xi3_initial", "p_x", "p_y")
 #: Reference keys of a machine's point P (``PlanarMachine.point_outputs``): xi1 = p_x - lam, xi3 = p_y.
 POINT_KEYS = ("p_x", "p_y")
@@ -150,6 +152,10 @@ class Scenario:
     controllers: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: The initial state as written in the plant's own coordinates (``[initial] q``, ``q_dot``), if it was.
     initial_physical: dict[str, list[float]] | None = None
+    #: Actuator limits in the plant's units (``[limits] F1 = 20.0``), applied after the map to the plant's inputs.
+    plant_limits: dict[str, float] = field(default_factory=dict)
+    #: ``[noise]``: the standard deviations as written and the seed (None: exact measurements).
+    noise: dict[str, Any] | None = None
 
     def controller_options(self, name: str) -> dict[str, Any]:
         """The ``[controllers.NAME]`` table as written (empty when absent); the controller's factory validates it."""
@@ -178,8 +184,29 @@ class Scenario:
 
     def build_plant(self) -> Plant:
         """The plant of ``[plant]`` (default: the chained form)."""
-        params = {k: v for k, v in self.plant.items() if k != "kind"}
+        params = {k: v for k, v in self.plant.items() if k not in ("kind", "model_error")}
         return PLANTS[self.plant.get("kind", "chained")](**params)
+
+    def build_model(self) -> Plant | None:
+        """The machine the controller believes in: ``[plant]`` with ``[plant.model_error]`` applied (None: exact).
+
+        A model error of 0.1 on ``m3`` is a controller whose model has 1.1 times the true m3.
+        """
+        errors = self.plant.get("model_error")
+        if not errors:
+            return None
+        params = {k: v for k, v in self.plant.items() if k not in ("kind", "model_error")}
+        true = self.build_plant()
+        for name, fraction in errors.items():
+            params[name] = getattr(true, name) * (1.0 + fraction)
+        return PLANTS[self.plant["kind"]](**params)
+
+    def noise_std(self) -> tuple[float, ...] | None:
+        """The ``[noise]`` standard deviations on the plant's six states, in their order (None: no noise)."""
+        if self.noise is None:
+            return None
+        keys = ("xi", "xi_dot") if "xi" in self.noise or "xi_dot" in self.noise else ("q", "q_dot")
+        return tuple(float(v) for k in keys for v in self.noise.get(k, [0.0, 0.0, 0.0]))
 
     def build_controller(self) -> Controller:
         """The controller named by ``controller``, built from this scenario's tables (with ``[limits]``)."""
@@ -202,7 +229,7 @@ class Scenario:
             "description": self.description,
             "task": self.task,
             "controller": self.controller,
-            "plant": dict(self.plant),
+            "plant": {k: (dict(v) if isinstance(v, dict) else v) for k, v in self.plant.items()},
             "duration": self.duration,
             "initial": (dict(self.initial_physical) if self.initial_physical is not None else
                         {"xi": list(self.xi0), "xi_dot": list(self.xi_dot0)}),
@@ -217,8 +244,11 @@ class Scenario:
         if self.law_given:
             data["law"] = dict(self.law_given)
         input_limits = {k: v for k, v in (("u1", self.law.u1_max), ("u2", self.law.u2_max)) if v is not None}
+        input_limits.update(self.plant_limits)
         if input_limits:
             data["limits"] = input_limits
+        if self.noise is not None:
+            data["noise"] = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in self.noise.items()}
         if self.study is not None:
             data["study"] = dict(self.study)
         if self.controllers:
@@ -361,7 +391,11 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
     _check_run_length(source, duration, simulation, data.get("study"))
     plan = _validate_plan(source, task, data.get("plan"), duration)
     law_given = dict(_table(source, "law", data.get("law", {}), LAW_KEYS))
-    input_limits = _table(source, "limits", data.get("limits", {}), LIMIT_KEYS)
+    plant_inputs = tuple(n for n in _built_plant(source, plant).input_names if n not in LIMIT_KEYS)
+    input_limits = dict(_table(source, "limits", data.get("limits", {}), LIMIT_KEYS + plant_inputs))
+    plant_limits = {k: _number(source, f"limits.{k}", input_limits.pop(k), positive=True)
+                    for k in plant_inputs if k in input_limits}
+    noise = _validate_noise(source, data.get("noise"), plant)
     scenario = Scenario(
         name=name,
         task=task,
@@ -377,6 +411,8 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<dict>") -> Scenario
         controller=controller,
         plant=plant,
         initial_physical=initial_physical,
+        plant_limits=plant_limits,
+        noise=noise,
     )
     law = _validate_law(source, scenario, law_given, input_limits)
     study = data.get("study")
@@ -447,19 +483,62 @@ def _validate_plant(source: str, table: Any) -> dict[str, Any]:
         raise _fail(source, "plant", f"expected a table, got {type(table).__name__}", "write a [plant] table")
     kind = _choice(source, "plant.kind", table.get("kind", "chained"), tuple(PLANTS))
     cls = PLANTS[kind]
-    _table(source, "plant", table, ("kind",) + tuple(cls.parameters))
+    physical = [p for p in cls.parameters if p != "theta_max"]  # what a controller's model can get wrong
+    _table(source, "plant", table, ("kind",) + tuple(cls.parameters) + (("model_error",) if physical else ()))
     out: dict[str, Any] = {"kind": kind}
     for key in cls.parameters:
         if key in table:
             out[key] = _number(source, f"plant.{key}", table[key])
     _built_plant(source, out)  # the constructor's own checks (a positive mass, ...) now, with the file's name
+    if "model_error" in table:
+        errors = _table(source, "plant.model_error", table["model_error"], tuple(physical))
+        out["model_error"] = {}
+        for key, value in errors.items():
+            fraction = _number(source, f"plant.model_error.{key}", value)
+            if not fraction > -1.0:
+                raise _fail(source, f"plant.model_error.{key}", f"{fraction:g} would make the model's {key} <= 0",
+                            "give a relative error above -1 (0.1: the controller's model has 1.1 times the true value)")
+            out["model_error"][key] = fraction
+        model = {**{k: v for k, v in out.items() if k != "model_error"}}
+        true = _built_plant(source, model)
+        for key, fraction in out["model_error"].items():
+            model[key] = getattr(true, key) * (1.0 + fraction)
+        _built_plant(source, model)
+    return out
+
+
+def _validate_noise(source: str, table: Any, plant_table: dict[str, Any]) -> dict[str, Any] | None:
+    """``[noise]``: standard deviations of the measurements the controller reads, in the plant's coordinates."""
+    if table is None:
+        return None
+    table = _table(source, "noise", table, NOISE_KEYS)
+    chained = _built_plant(source, plant_table).is_chained
+    allowed, other = (("xi", "xi_dot"), ("q", "q_dot")) if chained else (("q", "q_dot"), ("xi", "xi_dot"))
+    wrong = [k for k in other if k in table]
+    if wrong:
+        raise _fail(source, f"noise.{wrong[0]}", f"plant {plant_table['kind']!r} is measured in "
+                    f"{' and '.join(allowed)}", f"write noise.{allowed[0]} = [...] and noise.{allowed[1]} = [...]")
+    out: dict[str, Any] = {}
+    for key in allowed:
+        if key in table:
+            out[key] = list(_triple(source, f"noise.{key}", table[key]))
+            if any(v < 0 for v in out[key]):
+                raise _fail(source, f"noise.{key}", "a standard deviation is negative", "give values >= 0")
+    if not out:
+        raise _fail(source, "noise", "gives no standard deviation",
+                    f"add noise.{allowed[0]} = [...] (and noise.{allowed[1]}), or delete [noise]")
+    seed = table.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise _fail(source, "noise.seed", f"expected a non-negative integer, got {limits.shown(seed)}",
+                    "write e.g. seed = 1")
+    out["seed"] = seed
     return out
 
 
 def _built_plant(source: str, table: dict[str, Any]) -> Plant:
     """The plant of a validated ``[plant]`` table; its constructor's ValueError becomes a ScenarioError."""
     try:
-        return PLANTS[table["kind"]](**{k: v for k, v in table.items() if k != "kind"})
+        return PLANTS[table["kind"]](**{k: v for k, v in table.items() if k not in ("kind", "model_error")})
     except ValueError as exc:
         text = str(exc)
         key, _, problem = text.partition(": ")

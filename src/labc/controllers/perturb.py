@@ -36,10 +36,14 @@ class MeasurementNoise(WrappedController):
         Seed of the noise (sample k uses ``numpy.random.default_rng((seed, k))``).
     sample_time : float, optional
         The sample time (default: the inner controller's, else :data:`NOISE_SAMPLE_TIME`).
+    plant : Plant, optional
+        Measure in this plant's own coordinates: ``std`` is then on its six states (a
+        machine's q and q_dot), the noise is added there and the noisy state mapped to
+        chained coordinates by the plant's map. Default: the chained state itself.
     """
 
     def __init__(self, inner: Controller, std: float | tuple[float, ...], seed: int = 0,
-                 sample_time: float | None = None) -> None:
+                 sample_time: float | None = None, plant: Any = None) -> None:
         if inner.coordinates != "chained":
             raise ValueError("MeasurementNoise: the controller must work in chained coordinates")
         super().__init__(inner)
@@ -47,6 +51,9 @@ class MeasurementNoise(WrappedController):
         if not np.all(np.isfinite(self.std)) or np.any(self.std < 0):
             raise ValueError(f"MeasurementNoise.std: {std!r} must be finite and >= 0")
         self.seed = int(seed)
+        self.plant = None if plant is None or plant.is_chained else plant
+        if self.plant is not None and self.plant.n_states != 6:
+            raise ValueError("MeasurementNoise.plant: the plant must have six states (q and q_dot)")
         self.discrete = True
         self.sample_time = float(sample_time if sample_time is not None
                                  else getattr(inner, "sample_time", None) or NOISE_SAMPLE_TIME)
@@ -61,13 +68,17 @@ class MeasurementNoise(WrappedController):
     def evaluate(self, t, x, refs, memory=None) -> Evaluation:
         k, inner_memory = memory if memory is not None else (0, None)
         x = np.array(x, dtype=float)
-        x[..., :6] += self.noise(k, x.shape[:-1])
+        if self.plant is None:
+            x[..., :6] += self.noise(k, x.shape[:-1])
+        else:  # the sensors read the machine's coordinates: noise there, then the map
+            x[..., :6] = self.plant.to_chained(self.plant.from_chained(x[..., :6]) + self.noise(k, x.shape[:-1]))
         ev = self.inner.evaluate(t, x, refs, inner_memory)
         return Evaluation(u=ev.u, signals=ev.signals, memory=(k + 1, ev.memory), state_rate=ev.state_rate)
 
     def describe(self) -> dict[str, Any]:
-        return {**self.inner.describe(), "measurement_noise": {"std": self.std.tolist(), "seed": self.seed,
-                                                               "sample_time": self.sample_time}}
+        return {**self.inner.describe(), "measurement_noise": {
+            "std": self.std.tolist(), "seed": self.seed, "sample_time": self.sample_time,
+            "coordinates": "chained" if self.plant is None else list(self.plant.state_names)}}
 
     def __repr__(self) -> str:
         return f"MeasurementNoise({self.inner!r}, std={self.std.tolist()}, seed={self.seed})"

@@ -170,6 +170,10 @@ class PlanarMachine(Plant):
         """
         return p_x - self.lam, p_y
 
+    def point_of_chained(self, xi1: Any, xi3: Any) -> tuple[Any, Any]:
+        """The point P ``(p_x, p_y)`` of chained outputs: the inverse of :meth:`chained_outputs`."""
+        return xi1 + self.lam, xi3
+
     # -- where the map holds ----------------------------------------------------------------
     @property
     def validity(self) -> str:

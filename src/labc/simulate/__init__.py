@@ -21,6 +21,7 @@ from labc.controllers.base import Controller
 from labc.errors import LabcTypeError, ScenarioError
 from labc.outcome import EXIT_CODES, Status, Stop
 from labc.plants.base import Plant
+from labc.references import References
 from labc.scenario import Scenario
 from labc.simulate.batch import BatchOptions, BatchRecord, run_batch
 from labc.simulate.continuous import ContinuousOptions, run_continuous
@@ -44,7 +45,15 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
     controller : Controller, optional
         Used instead of the one the scenario names (its ``[limits]`` are applied to it).
     plant : Plant, optional
-        Used instead of ``[plant]``.
+        Used instead of ``[plant]`` (and then ``[plant.model_error]`` is not applied).
+
+    Notes
+    -----
+    ``[plant.model_error]`` gives the controller a model of other parameters than the
+    simulated machine's; ``[limits]`` on the plant's own inputs (a machine's forces) saturate
+    them after the map; ``[noise]`` wraps the controller in
+    :class:`~labc.controllers.perturb.MeasurementNoise`, with the noise added in the plant's
+    coordinates.
     """
     if controller is None:
         controller = scenario.build_controller()
@@ -54,11 +63,23 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
     limits = {k: v for k, v in (("u1", scenario.law.u1_max), ("u2", scenario.law.u2_max)) if v is not None}
     if limits:  # [limits] apply to any controller (LABC already has them inside its law: this is a no-op)
         controller = controller.with_input_limits(limits)
+    model = None
     if plant is None:
-        plant = scenario.build_plant()
+        plant, model = scenario.build_plant(), scenario.build_model()  # [plant.model_error]: the controller's model
     elif not isinstance(plant, Plant):
         raise LabcTypeError(f"plant: expected a labc.plants.Plant instance, got {type(plant).__name__}")
-    return ClosedLoop(plant, controller, scenario.references(), scenario.task)
+    std = scenario.noise_std()
+    if std is not None:
+        from labc.controllers.perturb import MeasurementNoise
+
+        controller = MeasurementNoise(controller, std, seed=scenario.noise["seed"], plant=model or plant)
+    true_refs = scenario.references()
+    refs = true_refs
+    if model is not None and "p_x" in scenario.reference:  # the controller maps the path of P with its own lam
+        xi1, xi3 = model.chained_outputs(*plant.point_of_chained(true_refs.xi1, true_refs.xi3))
+        refs = References(xi1=xi1, xi2=None, xi3=xi3)
+    return ClosedLoop(plant, controller, refs, scenario.task, model=model, input_limits=scenario.plant_limits,
+                      true_references=true_refs)
 
 
 #: Engines of :func:`simulate`: ``"auto"`` (the compiled engine where it can run the loop, else

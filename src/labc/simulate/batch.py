@@ -170,7 +170,8 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
                            "relative": None}
     if not len(chosen):
         return out
-    sub = ClosedLoop(loop.plant, loop.controller.members(chosen), loop.references.select(chosen), loop.task)
+    sub = loop.with_parts(loop.controller.members(chosen), loop.references.select(chosen),
+                          loop.true_references.select(chosen))
     finer = replace(options, step=float(record.simulator["step"]) / 2, accuracy_members=0)
     check = _run_batch(sub, x0[chosen], t_span, finer, None, engine)
     both = check.status == Status.COMPLETED.value

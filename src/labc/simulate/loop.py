@@ -50,9 +50,25 @@ class ClosedLoop:
     task : str
         ``"tracking"`` (the target is the references) or ``"positioning"`` (the target is
         the origin; references, if any, are a plan towards it).
+    model : Plant, optional
+        The plant the controller believes it drives (default: ``plant`` itself). Its maps
+        take the state to chained coordinates and the controller's inputs back to the
+        plant's; ``plant`` alone is integrated and every recorded signal is the true one.
+        A machine whose masses the controller knows only roughly is a ``model`` of other
+        parameters (``[plant.model_error]``).
+    input_limits : dict of str to float, optional
+        Actuator limits in the plant's own units (``{"F1": 20.0}``: abs(F1) <= 20 N): the
+        plant receives, and the results record, the saturated inputs.
+    true_references : References, optional
+        The task's references in the true plant's chained coordinates, when they differ from
+        ``references`` (the controller's, through its model's map: a machine's path of P
+        maps to xi1 = p_x - lam with the model's lam). The recorded references and errors
+        use them; the controller, its zeros and their verdicts use ``references``.
     """
 
-    def __init__(self, plant: Plant, controller: Controller, references: References, task: str = "tracking") -> None:
+    def __init__(self, plant: Plant, controller: Controller, references: References, task: str = "tracking",
+                 model: Plant | None = None, input_limits: Mapping[str, float] | None = None,
+                 true_references: References | None = None) -> None:
         if not isinstance(plant, Plant):
             raise TypeError(f"plant: expected a labc.plants.Plant, got {type(plant).__name__}")
         if not isinstance(controller, Controller):
@@ -66,8 +82,13 @@ class ClosedLoop:
             raise ValueError(f"controller {controller.name!r} asks for references {unknown}; "
                              f"there are {', '.join(REFERENCE_NAMES)}")
         self.plant = plant
+        self.model = plant if model is None else model
+        if not isinstance(self.model, Plant) or self.model.state_names != plant.state_names:
+            raise TypeError("model: expected a Plant with the states of the plant (the same machine, other parameters)")
+        self.input_limits = _input_limits(plant, input_limits or {})
         self.controller = controller
         self.references = references
+        self.true_references = references if true_references is None else true_references
         self.task = task
         self.has_chained = plant.is_chained or type(plant).to_chained is not Plant.to_chained
         if controller.coordinates == "chained" and not self.has_chained:
@@ -84,6 +105,19 @@ class ClosedLoop:
         self.state_names: tuple[str, ...] = (*plant.state_names, *controller.state_names)
         self.columns = self._columns()
 
+    def with_parts(self, controller: Controller | None = None, references: References | None = None,
+                   true_references: References | None = None) -> "ClosedLoop":
+        """The same loop (plant, model, limits, task) with another controller or references (batch members).
+
+        Given ``references`` without ``true_references``, the two are the same.
+        """
+        limits = None if self.input_limits is None else \
+            {n: float(b) for n, b in zip(self.plant.input_names, self.input_limits) if np.isfinite(b)}
+        if references is None:
+            references, true_references = self.references, self.true_references
+        return ClosedLoop(self.plant, controller if controller is not None else self.controller, references, self.task,
+                          model=self.model, input_limits=limits, true_references=true_references)
+
     @property
     def n_states(self) -> int:
         """Length of the loop's state: the plant's states, then the controller's."""
@@ -99,7 +133,7 @@ class ClosedLoop:
         x0 = np.asarray(x0, dtype=float)
         if not self.controller.state_names:
             return x0
-        xc = self.plant.to_chained(x0) if self.controller.coordinates == "chained" else x0
+        xc = self.model.to_chained(x0) if self.controller.coordinates == "chained" else x0
         z0 = np.asarray(self.controller.initial_state(t0, xc, self.reference_derivatives(t0)), dtype=float)
         return np.concatenate([x0, np.broadcast_to(z0, x0.shape[:-1] + z0.shape[-1:])], axis=-1)
 
@@ -145,18 +179,21 @@ class ClosedLoop:
         return self.plant.to_chained(self.split(x)[0])
 
     def controller_state(self, x: np.ndarray) -> np.ndarray:
-        """The state in the controller's coordinates, its own states appended."""
+        """The state in the controller's coordinates (through its model's map), its own states appended."""
         xp, z = self.split(x)
-        xc = self.plant.to_chained(xp) if self.controller.coordinates == "chained" else xp
+        xc = self.model.to_chained(xp) if self.controller.coordinates == "chained" else xp
         return np.concatenate([xc, z], axis=-1) if z.shape[-1] else xc
 
     def evaluate(self, t: float | np.ndarray, x: np.ndarray, memory: Any = None) -> LoopStep:
-        """The controller at ``(t, x)`` and the plant input it produces."""
+        """The controller at ``(t, x)`` and the plant input it produces (saturated at ``input_limits``)."""
         xc = self.controller_state(x)
         ev = self.controller.evaluate(t, xc, self.reference_derivatives(t), memory)
         xp = self.split(x)[0]
-        u = self.plant.inputs_from_chained(xp, ev.u) if self.controller.coordinates == "chained" else ev.u
-        return LoopStep(u=np.asarray(u, dtype=float), evaluation=ev)
+        u = self.model.inputs_from_chained(xp, ev.u) if self.controller.coordinates == "chained" else ev.u
+        u = np.asarray(u, dtype=float)
+        if self.input_limits is not None:
+            u = np.clip(u, -self.input_limits, self.input_limits)
+        return LoopStep(u=u, evaluation=ev)
 
     def derivative(self, t: float | np.ndarray, x: np.ndarray, step: LoopStep) -> np.ndarray:
         """The loop state's derivative at ``(t, x)`` given the loop evaluated there."""
@@ -208,7 +245,7 @@ class ClosedLoop:
             xi = self.plant.to_chained(x)
             for i, name in enumerate(CHAINED_STATE_NAMES):
                 out.setdefault(name, xi[..., i])
-            refs = self.references.values(t)
+            refs = self.true_references.values(t)
             for name in REFERENCE_NAMES:
                 out[f"{name}_ref"] = np.broadcast_to(refs[name], shape)
             for i, name in enumerate(("e1", "e2", "e3")):
@@ -227,9 +264,31 @@ class ClosedLoop:
         return f"ClosedLoop({self.plant!r}, {self.controller!r}, task={self.task!r})"
 
 
+def _input_limits(plant: Plant, limits: Mapping[str, float]) -> np.ndarray | None:
+    """The limits as one bound per plant input (inf where none), or None when there are none."""
+    unknown = [k for k in limits if k not in plant.input_names]
+    if unknown:
+        raise ValueError(f"input_limits: plant {plant.kind or type(plant).__name__!r} has no input named "
+                         f"{unknown[0]!r}; its inputs are {', '.join(plant.input_names)}")
+    if not limits:
+        return None
+    bounds = np.array([float(limits.get(n, np.inf)) for n in plant.input_names])
+    if np.any(~(bounds > 0)):
+        raise ValueError(f"input_limits: {dict(limits)!r}; every limit must be > 0")
+    return bounds
+
+
 def describe(loop: ClosedLoop) -> Mapping[str, Any]:
     """Plain-data description of a loop for result metadata."""
     c = loop.controller
-    return {"plant": loop.plant.kind or type(loop.plant).__name__, "controller": c.name or type(c).__name__,
+    extra: dict[str, Any] = {}
+    if loop.model is not loop.plant:
+        extra["model"] = loop.model.describe()
+    if loop.input_limits is not None:
+        extra["plant_input_limits"] = {n: float(b) for n, b in zip(loop.plant.input_names, loop.input_limits)
+                                       if np.isfinite(b)}
+    if not loop.plant.is_chained:
+        extra["plant_parameters"] = loop.plant.describe()
+    return {**extra, "plant": loop.plant.kind or type(loop.plant).__name__, "controller": c.name or type(c).__name__,
             "task": loop.task, "columns": list(loop.columns),
             "denominator": c.singularity.denominator if c.singularity is not None else None}
