@@ -171,7 +171,7 @@ def _continuous_scenarios():
     from labc.shipped import shipped_scenarios
 
     cases = [(name, labc.load_scenario(name)) for name in sorted(shipped_scenarios())]
-    cases = [(name, sc) for name, sc in cases if not sc.simulation.sampled]
+    cases = [(name, sc) for name, sc in cases if not sc.simulation.sampled and sc.plant["kind"] == "chained"]
     variants = {"damped": ("paper-positioning", {"law": {"sacrificed": "damped", "epsilon": 0.01}}),
                 "damped-tracking": ("paper-tracking", {"law": {"sacrificed": "damped", "epsilon": 1e-3}}),
                 "limited": ("paper-positioning", {"limits": {"u1": 0.05, "u2": 0.01}}),
@@ -189,6 +189,14 @@ def test_the_cases_cover_every_shipped_continuous_scenario():
     names = {name for name, _ in CONTINUOUS}
     assert {"paper-tracking", "paper-positioning", "paper-positioning-planned"} <= names
     assert "paper-positioning-sampled" not in names
+
+
+def test_a_machine_runs_on_the_python_engine_and_says_why():
+    """The compiled kernels integrate the chained form; a machine's run says it fell back, and why."""
+    res = labc.simulate(labc.load_scenario("ppr-park"), output_step=0.5)
+    assert res.metadata["simulator"]["engine"] == "python"
+    assert "plant 'ppr' has no compiled kernel" in res.metadata["simulator"]["engine_fallback"]
+    assert any("it ran on the python engine" in n for n in res.notes)
 
 
 @pytest.mark.parametrize("name, sc", CONTINUOUS, ids=[name for name, _ in CONTINUOUS])
