@@ -75,6 +75,11 @@ class Comparison:
         """The rows of ``compare.csv``, in the order the controllers were given."""
         return [r.row for r in self.runs]
 
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The columns of ``compare.csv``: :data:`COLUMNS`, then a machine's own (its forces)."""
+        return tuple(self.runs[0].row) if self.runs else COLUMNS
+
 
 def parse_controllers(text: str | None, task: str) -> list[str]:
     """The controller names of ``--controllers a,b,c`` (the task's defaults when None), checked.
@@ -157,7 +162,24 @@ def compare_row(name: str, result: Any, loop: Any) -> dict[str, Any]:
     row["settling_time"] = s.get("settling_time")
     row["peak_abs_u1"], row["peak_abs_u2"] = s.get("peak_abs_u1"), s.get("peak_abs_u2")
     row["eval_time_us"] = evaluation_time_us(result, loop)
-    return {k: row.get(k) for k in COLUMNS}
+    forces = machine_inputs(loop)
+    if forces:  # a machine: its own inputs too, in its units (energy: int sum F^2 dt)
+        physical = integral_metrics(result.signals, (), forces)
+        for name in forces:
+            row[f"peak_abs_{name}"], row[f"rms_{name}"] = s.get(f"peak_abs_{name}"), physical[f"rms_{name}"]
+        row["force_energy"] = physical["energy"]
+    return {k: row.get(k) for k in (*COLUMNS, *machine_columns(loop))}
+
+
+def machine_inputs(loop: Any) -> tuple[str, ...]:
+    """A machine's own inputs (its forces), which the chained inputs u1, u2 are not."""
+    return tuple(n for n in loop.plant.input_names if n not in ("u1", "u2"))
+
+
+def machine_columns(loop: Any) -> tuple[str, ...]:
+    """The columns a machine adds after :data:`COLUMNS`: peak and RMS of each force, and their energy."""
+    forces = machine_inputs(loop)
+    return (*(c for n in forces for c in (f"peak_abs_{n}", f"rms_{n}")), "force_energy") if forces else ()
 
 
 def compare(scenario: Any, controllers: Sequence[str], progress: Callable[[str], None] | None = None,

@@ -76,7 +76,9 @@ class RunSummary:
     def for_loop(cls, loop: Any, shape: tuple[int, ...] = (), tolerance: float = TOLERANCE) -> "RunSummary":
         """The summary of a :class:`~labc.simulate.loop.ClosedLoop`'s runs (inputs, the controller's signals)."""
         c = loop.controller
-        peaks = [*loop.plant.input_names, *[s for s, kind in c.summary_signals.items() if kind == "peak"]]
+        # A machine's forces, then the chained inputs they produce (the chained form's own inputs are u1, u2).
+        chained = [n for n in ("u1", "u2") if n not in loop.plant.input_names] if loop.has_chained else []
+        peaks = [*loop.plant.input_names, *chained, *[s for s, kind in c.summary_signals.items() if kind == "peak"]]
         minima = [s for s, kind in c.summary_signals.items() if kind == "min"]
         return cls(loop.error_names, loop.target_names, peaks, minima, shape, tolerance)
 

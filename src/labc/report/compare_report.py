@@ -45,9 +45,9 @@ def compare_csv(comparison: Comparison) -> str:
     """compare.csv: the header :data:`COLUMNS`, one row per controller (empty cells where undefined)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COLUMNS)
+    writer.writerow(comparison.columns)
     for row in comparison.rows():
-        writer.writerow([_cell(row[c]) for c in COLUMNS])
+        writer.writerow([_cell(row[c]) for c in comparison.columns])
     return buffer.getvalue()
 
 
@@ -58,7 +58,7 @@ def compare_payload(comparison: Comparison) -> dict[str, Any]:
         runs[r.name] = {"engine": r.engine, "status": r.result.status.value, "message": r.result.message,
                         "notes": list(r.result.notes), "requirements": r.result.metadata.get("requirements", []),
                         "controller_parameters": r.result.metadata.get("controller_parameters", {})}
-    return {"scenario": comparison.scenario.to_dict(), "columns": list(COLUMNS), "rows": comparison.rows(),
+    return {"scenario": comparison.scenario.to_dict(), "columns": list(comparison.columns), "rows": comparison.rows(),
             "runs": runs}
 
 
@@ -74,8 +74,9 @@ def markdown_cell(value: Any) -> str:
 def compare_markdown(comparison: Comparison, command: str) -> str:
     """compare.md: the table, each controller's engine and outcome, and the definitions."""
     sc = comparison.scenario
+    forces = tuple(c for c in comparison.columns if c.startswith("peak_abs_") and c not in COLUMNS)
     shown = ("controller", "status", "final_abs_e1", "final_abs_e2", "final_abs_e3", "iae_e3", "settling_time",
-             "peak_abs_u1", "peak_abs_u2", "energy", "eval_time_us")
+             *(forces or ("peak_abs_u1", "peak_abs_u2")), "force_energy" if forces else "energy", "eval_time_us")
     lines = [f"# Comparison: {sc.name}", "", f"{sc.description}".strip(), "",
              f"Task: {sc.task}, horizon {sc.duration:g} s, initial state xi = {list(sc.xi0)}, "
              f"xi' = {list(sc.xi_dot0)}. Made by `{command}`.", "",
