@@ -353,7 +353,7 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
         bars.append(bar)
         return bar.update
 
-    if engine != "python":
+    if engine != "python" and sc.plant.get("kind", "chained") == "chained":  # the batch kernels: the chained form
         from labc.compiled.batch import kernels_cached
 
         if not kernels_cached():

@@ -99,19 +99,21 @@ def sample_initial_states(settings: StudySettings, samples: int, seed: int) -> n
 
 
 def variant_loop(scenario: Scenario, settings: StudySettings, variant: str, states: np.ndarray) -> ClosedLoop:
-    """The batched closed loop of one variant (the scenario's plant; its limits apply to each)."""
+    """The batched closed loop of one variant (the scenario's plant, its model and force limits; its limits on
+    u1, u2 apply to each)."""
     limits = {"u1_max": scenario.law.u1_max, "u2_max": scenario.law.u2_max}
+    machine = {"model": scenario.build_model(), "input_limits": scenario.plant_limits}
     plant = scenario.build_plant()
     if variant == "paper":
         return ClosedLoop(plant, LabcController(scenario.gains, LawOptions(**limits)), scenario.references(),
-                          scenario.task)
+                          scenario.task, **machine)
     if variant == "damped":
         law = LawOptions("damped", settings.damped_epsilon, **limits)
-        return ClosedLoop(plant, LabcController(scenario.gains, law), scenario.references(), scenario.task)
+        return ClosedLoop(plant, LabcController(scenario.gains, law), scenario.references(), scenario.task, **machine)
     plan = ChainedForm.plan_rest_to_rest(states[:, :3], states[:, 3:], settings.plan_horizon)
     refs = References(xi1=plan.xi1, xi2=plan.xi2, xi3=plan.xi3, admissible=True, starts_on_state=True)
     return ClosedLoop(plant, LabcController(scenario.gains, LawOptions("planned", plan.epsilon, **limits)), refs,
-                      scenario.task)
+                      scenario.task, **machine)
 
 
 @dataclass
@@ -149,6 +151,7 @@ class StudyResult:
                 "singular": rec.fraction(Status.SINGULAR),
                 "diverged": rec.fraction(Status.DIVERGED),
                 "failed": rec.fraction(Status.FAILED),
+                "left_region": rec.fraction(Status.LEFT_REGION),
                 "interrupted": rec.fraction(Status.INTERRUPTED),
                 "median_singular_time": pct(rec.stop_time[singular], 50),
                 "median_peak_u1": pct(m["peak_abs_u1"][ok], 50), "p95_peak_u1": pct(m["peak_abs_u1"][ok], 95),

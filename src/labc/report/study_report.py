@@ -43,6 +43,8 @@ def table_note(result: StudyResult) -> str:
         pieces = [f"{100 * r['completed'] - 100 * r['converged']:.1f} % completed without converging"]
         if r["failed"]:
             pieces.append(f"{100 * r['failed']:.1f} % failed")
+        if r.get("left_region"):
+            pieces.append(f"{100 * r['left_region']:.1f} % left the region of the machine's map (left_region)")
         if r["interrupted"]:
             pieces.append(f"{100 * r['interrupted']:.1f} % interrupted")
         parts.append(f"{r['variant']}: " + ", ".join(pieces))
