@@ -66,7 +66,7 @@ class PlanarMachine(Plant):
     def _set_theta_max(self, theta_max: float) -> None:
         theta_max = float(theta_max)
         if not 0.0 < theta_max < np.pi / 2:
-            raise ValueError(f"theta_max: {theta_max!r} rad; use a value in (0, pi/2) = (0, 1.5708)")
+            raise ValueError(f"plant.theta_max: {theta_max!r} rad; use a value in (0, pi/2) = (0, 1.5708)")
         self.theta_max = theta_max
 
     # -- dynamics, per machine ---------------------------------------------------------------
