@@ -46,7 +46,8 @@ class PPRManipulator(PlanarMachine):
     m1 : float
         Mass moved by joint 1 only (its carriage), kg.
     m2 : float
-        Mass moved by joint 2 (the second carriage, which joint 1 also carries), kg.
+        Mass moved by joint 2 (the second carriage, which joint 1 also carries), kg. It may be 0
+        only when ``I3 > 0`` (otherwise the mass matrix is singular at theta = 0).
     m3 : float
         Mass of the passive link, kg.
     I3 : float
@@ -75,6 +76,11 @@ class PPRManipulator(PlanarMachine):
         self.m3 = positive("m3", m3)
         self.I3 = positive("I3", I3, allow_zero=True)
         self.l = positive("l", l)
+        if self.m2 == 0 and self.I3 == 0:
+            # det M = I3 (m1 + m2 + m3)(m2 + m3) + m3 l^2 (m2 (m1 + m2 + m3) + m1 m3 sin^2 theta): zero at
+            # theta = 0, where F2 pushes a point-mass link through a massless joint across the link.
+            raise ValueError("plant.m2 = 0 with plant.I3 = 0: the arm's mass matrix is singular at theta = 0 "
+                             "(F2 would push a point-mass link through a massless joint); make m2 or I3 positive")
         self._set_theta_max(theta_max)
         self.lam = (self.I3 + self.m3 * self.l ** 2) / (self.m3 * self.l)
 
