@@ -267,6 +267,9 @@ def plot_result(result, kind: str = "states"):
 def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",)) -> list[Path]:
     """The standard figures of one run: xi1, xi2 (with xi2_ez), xi3, u1, u2, and the D/N diagnostics.
 
+    A run of a planar machine also gets ``machine``: its forces, the passive angle theta
+    against its limit and the path of P (:func:`labc.report.machine.machine_figure`).
+
     A singular run's axes are fitted to the run before the stop, which is marked; a run
     that diverged is drawn on a symmetric-log axis.
 
@@ -297,6 +300,11 @@ def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",
     for stem, ylabel, curves in _panels(result, "diagnostics"):
         files += line_figure(out_dir / stem, curves, xlabel="time t (s)", ylabel=ylabel, logy=True,
                              title=f"{name}: sacrificed variable, D and N", note=note, formats=formats, stop=stop)
+    from labc.report.machine import machine_figure, machine_of
+
+    machine = machine_of(result)
+    if machine is not None:  # a planar machine: its forces, passive angle and the path of P as well
+        files += machine_figure(result, machine, out_dir / "machine", note=note, formats=formats)
     return files
 
 
