@@ -65,8 +65,11 @@ def cli() -> None:
 @click.option("--engine", type=click.Choice(["auto", "python", "compiled"]), default="auto", show_default=True,
               help="auto: the compiled engine (Numba kernels: LABC on the chained form, DOP853) where it can run "
                    "the loop, else python (SciPy; the reason is in result.json). python: check a run with SciPy.")
+@click.option("--animate", "animate_after", is_flag=True,
+              help="Also write OUT/animation.gif (and .mp4 where ffmpeg is found) of the machine moving, as labc "
+                   "animate does; a run of the chained form has no machine: a note, nothing drawn.")
 def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, force: bool, engine: str,
-        **overrides: Any) -> None:
+        animate_after: bool, **overrides: Any) -> None:
     """Simulate SCENARIO (a TOML file, or a shipped name such as paper-tracking).
 
     Writes OUT/timeseries.csv (one row per output time), OUT/result.json (resolved
@@ -94,13 +97,57 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, for
                                                                              formats=fmt_list)))
         folder.write_text("timeseries.csv", result.csv_text())
         folder.write_text("result.json", result.json_text())  # last: its presence marks a complete set
+        animation = _animate_after_run(result, folder) if animate_after else None
     _print_summary(result)
     click.echo(f"wrote {out / 'timeseries.csv'}, {out / 'result.json'}"
                + ("" if no_figures else f" and {n_figures} figure files in {out / 'figures'}")
                + (" (replacing the previous run of this scenario)" if folder.replaced and not force else ""))
+    if animation is not None:
+        click.echo(f"wrote {', '.join(str(out / f.name) for f in animation.files)} ({animation.describe()})")
     if result.status != Status.COMPLETED:
         _err(f"{result.status.value}: {result.message}")
         sys.exit(EXIT_CODES[result.status])
+
+
+def _animate_after_run(result, folder):
+    """``labc run --animate``: the animation of a machine run, written into its folder; None for the chained form."""
+    from labc.report.machine import machine_of
+
+    plant = machine_of(result)
+    if plant is None:
+        kind = (result.scenario.get("plant") or {}).get("kind", "chained")
+        _err(f"note: --animate: plant {kind!r} has no machine to draw, so there is nothing to animate (a [plant] "
+             "kind = 'ppr' or 'hovercraft' scenario has)")
+        return None
+    from labc.report.animate import animate_result
+
+    return animate_result(result, plant, folder.path, folder=folder)
+
+
+@cli.command()
+@click.argument("run_dir", metavar="RUN_DIR", type=click.Path(path_type=Path))
+@click.option("--fps", type=click.IntRange(1, 50), default=25, show_default=True,
+              help="Frames per second of playback (never more frames than one per 1/fps s of the run: playback "
+                   "is real time or faster).")
+@click.option("--max-frames", type=click.IntRange(2, 1000), default=300, show_default=True,
+              help="Most frames; rows are decimated evenly in time to fit.")
+@click.option("--mp4/--no-mp4", "mp4", default=None,
+              help="Also write animation.mp4 (needs ffmpeg), or not. Default: when Matplotlib finds ffmpeg.")
+def animate(run_dir: Path, fps: int, max_frames: int, mp4: bool | None) -> None:
+    """Animate the machine of the run in RUN_DIR: write RUN_DIR/animation.gif (and .mp4).
+
+    RUN_DIR is the folder `labc run` wrote for a scenario with [plant] kind = "ppr" or
+    "hovercraft". Drawn to scale in metres: the machine (the PPR arm's rails, carriages,
+    passive joint and link; the hovercraft's body, heading and thrusts), its point P with
+    its path, P's reference path (or the target of a positioning task), the time, and how
+    the run stopped when it did not complete. The files are written atomically.
+    """
+    from labc.report.animate import animate_result, check_settings, read_machine_run
+
+    chosen = check_settings(fps, max_frames, None if mp4 is None else ("gif", "mp4") if mp4 else ("gif",))
+    result, plant = read_machine_run(run_dir)
+    made = animate_result(result, plant, run_dir, fps=fps, max_frames=max_frames, formats=chosen)
+    click.echo(f"wrote {', '.join(str(f) for f in made.files)} ({made.describe()})")
 
 
 @cli.command()

@@ -36,6 +36,8 @@ LOCK_FILE = ".labc.lock"
 OWNER_FILE = ".labc-owner"
 #: Files and folders a labc command writes; a folder holding any of them holds a run.
 RUN_MARKERS = ("result.json", "timeseries.csv", "report.md", "study.json", "runs.csv", "sweep.nc", "timeseries.nc")
+#: Files a labc command may add to a run's folder (``labc animate``); removed with the run's files.
+RUN_EXTRAS = ("animation.gif", "animation.mp4")
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._+-]+")
 
 
@@ -171,7 +173,7 @@ class OutputFolder:
 
     def remove_previous(self) -> None:
         """Delete the files an earlier labc command wrote here (nothing else)."""
-        for name in (*RUN_MARKERS, OWNER_FILE):
+        for name in (*RUN_MARKERS, *RUN_EXTRAS, OWNER_FILE):
             path = self.path / name
             if path.is_symlink() or path.is_file():  # a folder of that name is not ours: left alone
                 _remove(path)
