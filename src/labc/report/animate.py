@@ -361,7 +361,7 @@ class _Scene:
                     zorder=3)
             self.legend.append((_proxy(color=REF_COLOR, marker="x", linestyle="none", markeredgewidth=2),
                                 f"target of P: ({sig.target[0]:.3g}, 0) m"))
-        self.trail, = ax.plot([], [], color=P_COLOR, linewidth=1.3, zorder=4)
+        self.trail, = ax.plot([], [], color=P_COLOR, linewidth=1.3, zorder=6.5)  # over the body, under the marks
         self.marker, = ax.plot([], [], marker="o", markersize=P_SIZE, color=P_COLOR, markeredgecolor=P_COLOR,
                                linestyle="none", zorder=9)
         self.animated += [self.trail, self.marker]
@@ -525,7 +525,7 @@ class _HovercraftScene(_Scene):
         self.legend.append((_proxy(color=MACHINE_COLOR, linewidth=1.3),
                             f"body ({plant.m:g} kg, {plant.J:g} kg m$^2$), heading"))
         if self.separate_com:
-            self.com_trail, = ax.plot([], [], color="0.45", linewidth=0.9, zorder=3)
+            self.com_trail, = ax.plot([], [], color="0.45", linewidth=0.9, zorder=6.4)
             self.com, = ax.plot([], [], marker="+", markersize=8, markeredgewidth=1.5, color="k", linestyle="none",
                                 zorder=8)
             self.animated += [self.com_trail, self.com]
@@ -542,7 +542,7 @@ class _HovercraftScene(_Scene):
         e, n, com = np.array([c, s]), np.array([-s, c]), np.array([x, y])
         a = self.shown
         self.body.set_xy(self.outline @ np.array([[c, s], [-s, c]]) + com)
-        self.heading.set_positions(tuple(com), tuple(com + 0.42 * a * e))
+        self.heading.set_positions(tuple(com), tuple(com + 0.47 * a * e))  # to the bow; P lies on this axis
         if self.separate_com:
             st = self.sig.state
             self.com_trail.set_data(st[: i + 1, 0], st[: i + 1, 1])
