@@ -52,15 +52,15 @@ DEFAULT_FPS = 25
 DEFAULT_MAX_FRAMES = 300
 #: Bounds of fps (GIF times frames in hundredths of a second; viewers slow down faster ones).
 FPS_RANGE = (1, 50)
-#: Bounds of max_frames (every frame of a GIF is held in memory while writing: ~0.3 MB each).
+#: Bounds of max_frames (Pillow holds every frame of a GIF while writing it: ~0.4 MB each).
 MAX_FRAMES_RANGE = (2, 1000)
 #: How long the last frame stays on screen, s: time to read the final state and the status.
 HOLD_SECONDS = 1.5
 #: Colours: P blue (the run), its reference red dashed (the paper's conventions), forces green and orange.
 P_COLOR, REF_COLOR, FORCE_COLORS, MACHINE_COLOR = "tab:blue", "tab:red", ("tab:green", "tab:orange"), "0.25"
-#: Frame width in inches at :data:`DPI`; the height follows the run's extent (within HEIGHT_RANGE).
 #: Size of P's marker, points.
 P_SIZE = 7
+#: Frame width in inches at :data:`DPI`; the height follows the run's extent (within HEIGHT_RANGE).
 WIDTH, HEIGHT_RANGE, DPI = 8.0, (4.8, 8.0), 100
 LEGEND_COLUMNS = 3
 _STYLE = {"font.size": 9, "axes.titlesize": 9, "legend.fontsize": 8, "axes.grid": True, "grid.alpha": 0.3}
@@ -464,7 +464,7 @@ class _PPRScene(_Scene):
                          "passive joint (x, y)"),
                         (_proxy(marker="o", markersize=5, color="k", linestyle="none"),
                          f"link's centre of mass, l = {plant.l:g} m")]
-        self._force_arrows(ax, ("F1", "F2"), 0.12 * size)
+        self._force_arrows(ax, plant.input_names, 0.12 * size)
 
     def update(self, i: int) -> None:
         x, y, th = self.sig.state[i, :3]
@@ -564,7 +564,10 @@ class _HovercraftScene(_Scene):
             visible = abs(sweep) > 0.02
             self.arc.set_visible(visible)
             self.arc.set_data(arc[:-1, 0], arc[:-1, 1])
-            self._set_arrow("tau", arc[-3], arc[-1]) if visible else self.arrows["tau"].set_visible(False)
+            if visible:  # the arrow is the arc's head, along its last chord
+                self._set_arrow("tau", arc[-3], arc[-1])
+            else:
+                self.arrows["tau"].set_visible(False)
 
 
 def _proxy(**style: Any) -> Any:
@@ -648,10 +651,10 @@ class MachineMovie:
 
     # -- layout -------------------------------------------------------------------------
     def _layout(self) -> None:
+        # A Figure on its own Agg canvas: not in pyplot's figure list, nothing to close or leak.
         import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
         from labc.report.figures import _run_note
 
@@ -670,8 +673,9 @@ class MachineMovie:
         box = height - top - bottom
         per_inch = max(span[0] / width, span[1] / box)  # the same metres per inch on both axes
         mid, half = (lo + hi) / 2, np.array([width, box]) * per_inch / 2
-        with plt.rc_context(_STYLE):
-            fig = plt.figure(figsize=(WIDTH, height), dpi=DPI)
+        with matplotlib.rc_context(_STYLE):
+            fig = Figure(figsize=(WIDTH, height), dpi=DPI)
+            FigureCanvasAgg(fig)
             ax = fig.add_axes((left / WIDTH, bottom / height, width / WIDTH, box / height))
             ax.set_xlim(mid[0] - half[0], mid[0] + half[0])
             ax.set_ylim(mid[1] - half[1], mid[1] + half[1])
@@ -783,8 +787,4 @@ class MachineMovie:
 
     def close(self) -> None:
         """Release the figure (the next frame lays it out again)."""
-        if self.fig is not None:
-            import matplotlib.pyplot as plt
-
-            plt.close(self.fig)
-            self.fig = None
+        self.fig = self.ax = self.background = None
