@@ -210,7 +210,7 @@ def machine_figure(result: Any, plant: PlanarMachine, path_stem: str | Path, *, 
             ax.legend(loc="best", framealpha=0.85)
             ax.tick_params(labelbottom=False)
         ax_theta = axes[-1]
-        _draw_theta(ax_theta, sig, plant, stop, symlog)
+        _draw_theta(ax_theta, sig, plant, stop)
         ax_theta.set_xlabel("time t (s)")
         name = result.scenario.get("name", "run")
         return _save(fig, ax_path, path_stem, f"{name}: {machine_title(plant)}", note, formats)
@@ -245,12 +245,11 @@ def _draw_path(ax: Any, sig: MachineSignals, plant: PlanarMachine, ref_color: st
     everything = np.concatenate(shown)
     everything = everything[np.all(np.isfinite(everything), axis=1)]
     span = np.ptp(everything, axis=0) if len(everything) else np.zeros(2)
-    if span.min() >= 0.25 * span.max():
+    to_scale = span.min() >= 0.25 * span.max()
+    if to_scale:
         ax.set_aspect("equal", adjustable="datalim")
-    else:  # a path much longer than wide: to scale it would be a flat line; the figure says so
-        ax.text(0.01, 0.01, "x and y to different scales", transform=ax.transAxes, fontsize=6, color="0.3",
-                ha="left", va="bottom")
-    ax.set_xlabel("x of P (m)")
+    # else a path much longer than wide: to scale it would be a flat line; the label says so
+    ax.set_xlabel("x of P (m)" + ("" if to_scale else "    (x and y to different scales)"))
     ax.set_ylabel("y of P (m)")
     ax.legend(loc="best", framealpha=0.85)
 
@@ -261,21 +260,25 @@ def _is_point(path: np.ndarray) -> bool:
     return len(finite) == 0 or bool(np.all(np.ptp(finite, axis=0) == 0.0))
 
 
-def _draw_theta(ax: Any, sig: MachineSignals, plant: PlanarMachine, stop: float | None, symlog: bool) -> None:
+def _draw_theta(ax: Any, sig: MachineSignals, plant: PlanarMachine, stop: float | None) -> None:
     """theta(t) with +-theta_max; the limit drawn when theta comes within reach of it, stated otherwise."""
     from labc.report.figures import RED, Curve, draw_curves
 
     theta = sig.state[:, 2]
-    draw_curves(ax, [Curve(sig.t, theta, "$\\theta$: passive angle")], stop=stop, symlog=symlog)
+    # Linear axes even for a stop or a divergence: theta is an angle, and how far past the limit it went is the point.
+    draw_curves(ax, [Curve(sig.t, theta, "$\\theta$: passive angle")])
+    if stop is not None:
+        ax.axvline(stop, color="k", linestyle=":", linewidth=0.9, label=f"stop, t = {stop:.4g} s")
     limit = plant.theta_max
     finite = np.abs(theta[np.isfinite(theta)])
     peak = float(finite.max()) if len(finite) else 0.0
     if peak >= 0.25 * limit:
-        for sign in (1.0, -1.0):
+        half = 1.08 * max(np.pi / 2, min(peak, 2 * np.pi))  # past pi/2 the map broke down: shown, to 2 pi at most
+        for sign in (1.0, -1.0):  # beyond the limit, shaded: where the chained form no longer describes the machine
             ax.axhline(sign * limit, color=RED, linestyle="--", linewidth=0.9,
                        label=f"$\\pm\\theta_{{max}}$ = $\\pm${limit:g} rad" if sign > 0 else None)
-            ax.axhspan(sign * limit, sign * np.pi / 2, color=RED, alpha=0.12, linewidth=0)
-        ax.set_ylim(-1.08 * np.pi / 2, 1.08 * np.pi / 2)
+            ax.axhspan(sign * limit, sign * half, color=RED, alpha=0.1, linewidth=0)
+        ax.set_ylim(-half, half)
     else:
         share = 100.0 * peak / limit
         ax.text(0.99, 0.03, f"limit $\\pm\\theta_{{max}}$ = $\\pm${limit:g} rad off scale (peak $|\\theta|$ "
