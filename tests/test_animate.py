@@ -197,7 +197,8 @@ def test_labc_run_animate_writes_into_the_run_folder(runs, capsys):
     scenario.write_text(HOVERCRAFT_TRACKING, encoding="utf-8")
     out = runs["tmp"] / "again"
     assert main(["run", str(scenario), "--out", str(out), "--no-figures", "--animate"]) == EXIT_OK
-    assert f"wrote {out / GIF_FILE} (" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert f"wrote {out / GIF_FILE}, {out / 'animation.mp4'} (" in printed  # the test extra brings ffmpeg
     with Image.open(out / GIF_FILE) as im:
         assert im.n_frames == len(frame_rows(labc.Result.read(out).t, DEFAULT_FPS, DEFAULT_MAX_FRAMES))
     # The same run made again without --animate: its old animation goes with its old files.
@@ -214,11 +215,18 @@ def test_mp4_asked_for_without_ffmpeg_is_refused(runs, capsys, monkeypatch):
     assert len(err) == 1 and "no ffmpeg" in err[0] and "--no-mp4" in err[0]
 
 
-@pytest.mark.skipif("not __import__('labc.report.animate', fromlist=['x']).mp4_available()",
-                    reason="no ffmpeg for Matplotlib")
 def test_mp4_where_ffmpeg_is_found(runs):
+    """The test extra installs imageio-ffmpeg, whose ffmpeg labc falls back on: the MP4 is a real video."""
+    import imageio_ffmpeg
+
+    from labc.report.animate import mp4_available
+
+    assert mp4_available()
     files = animate_run(runs["hover"], fps=10, max_frames=10, formats=("gif", "mp4"))
     assert files[1].name == "animation.mp4" and files[1].stat().st_size > 1000
+    gif_frames = Image.open(files[0]).n_frames
+    frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(files[1]))
+    assert frames >= gif_frames > 1 and seconds > 0  # the MP4 holds the last frame longer: never fewer frames
 
 
 @pytest.mark.parametrize("damage, needle", [

@@ -132,9 +132,27 @@ def frame_rows(t: np.ndarray, fps: int = DEFAULT_FPS, max_frames: int = DEFAULT_
 
 
 def mp4_available() -> bool:
-    """True when Matplotlib finds ffmpeg (``rcParams["animation.ffmpeg_path"]``), so MP4 can be written."""
+    """True when Matplotlib finds ffmpeg, so MP4 can be written.
+
+    Matplotlib looks for ``rcParams["animation.ffmpeg_path"]`` (``ffmpeg`` on the PATH by
+    default); failing that, the ffmpeg binary of the ``imageio-ffmpeg`` wheel is used when that
+    package is installed (``pip install labc[video]``).
+    """
+    import matplotlib
     from matplotlib import animation
 
+    if animation.writers.is_available("ffmpeg"):
+        return True
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return False
+    if matplotlib.rcParams["animation.ffmpeg_path"] != "ffmpeg":
+        return False  # the user chose a path of their own (and it is not there): respect it
+    try:
+        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:
+        return False
     return bool(animation.writers.is_available("ffmpeg"))
 
 
