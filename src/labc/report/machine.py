@@ -1,4 +1,4 @@
-"""A run of a planar machine seen as the machine: its point P, forces and passive angle.
+"""A run of a planar machine seen as the machine: its point P, forces and its angle (the arm's passive angle, the hovercraft's heading).
 
 The chained-form figures (:mod:`labc.report.figures`) show xi, u and D; a run of a
 :class:`~labc.plants.planar.PlanarMachine` has a physical side too. This module rebuilds
@@ -266,7 +266,7 @@ def _draw_theta(ax: Any, sig: MachineSignals, plant: PlanarMachine, stop: float 
 
     theta = sig.state[:, 2]
     # Linear axes even for a stop or a divergence: theta is an angle, and how far past the limit it went is the point.
-    draw_curves(ax, [Curve(sig.t, theta, "$\\theta$: passive angle")])
+    draw_curves(ax, [Curve(sig.t, theta, f"$\\theta$: {plant.angle_name}")])
     if stop is not None:
         ax.axvline(stop, color="k", linestyle=":", linewidth=0.9, label=f"stop, t = {stop:.4g} s")
     limit = plant.theta_max
