@@ -453,6 +453,94 @@ def compare(scenario: str | None, names: str | None, out_dir: Path | None, forma
 
 @cli.command()
 @click.argument("scenario", metavar="SCENARIO")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="Output folder. Default: labc-robustness/<scenario name>.")
+@click.option("--format", "formats", default="png", show_default=True, help="Figure formats, comma separated.")
+@click.option("--no-figures", is_flag=True, help="Write the tables only.")
+@click.option("--force", is_flag=True, help="Replace the files of another command in the output folder.")
+@click.option("--model-errors", default="-20,-10,-5,5,10,20", show_default=True, metavar="PCT,...",
+              help="Relative errors of the controller's model, percent of the true value (each above -100).")
+@click.option("--parameters", default=None, metavar="P,...",
+              help="Parameters the model gets wrong. Default: ppr m3,I3,l; hovercraft m,J (and d when d > 0).")
+@click.option("--noise", "noise_levels", default="1e-4,3e-4,1e-3,3e-3,1e-2", show_default=True, metavar="STD,...",
+              help="Noise standard deviations on every component of q (m, rad) and q_dot (m/s, rad/s); the "
+                   "noise-free sampled run is added as level 0.")
+@click.option("--force-fractions", default="100,50,25,10", show_default=True, metavar="PCT,...",
+              help="Force limits, percent of each input's peak abs value in the nominal run.")
+@click.option("--seed", type=int, default=None, help="Seed of the noise. Default: the scenario's [noise] seed, else 0.")
+def robustness(scenario: str, out_dir: Path | None, formats: str, no_figures: bool, force: bool, model_errors: str,
+               parameters: str | None, noise_levels: str, force_fractions: str, seed: int | None) -> None:
+    """How a machine scenario degrades under model error, measurement noise and force limits.
+
+    Runs SCENARIO (a [plant] kind = 'ppr' or 'hovercraft' scenario) as given (the nominal
+    run), then (a) with the controller's model of each physical parameter wrong by each
+    --model-errors percentage, alone and all together; (b) with seeded noise on q and q_dot
+    read by the controller sampled every 0.01 s (or simulation.sample_time); (c) with each
+    force limited to a fraction of its nominal peak, alone and all together. Writes
+    OUT/robustness.csv, robustness.json, robustness.md (a table per family) and
+    OUT/figures/robustness.png. Runs that stop (left_region, singular, diverged) are
+    results: the exit code is 0 when every run was made. See docs/robustness.md.
+    """
+    from tqdm import tqdm
+
+    import labc
+    from labc.analysis.robustness import RobustnessLevels, run_robustness
+    from labc.report.output import OutputFolder, prune, safe_folder_name
+    from labc.report.robustness_report import degradation, write_robustness, TITLES
+
+    fmt_list = _formats(formats)
+    if seed is not None and seed < 0:
+        raise click.BadParameter(f"{seed}: the seed must be >= 0", param_hint="--seed")
+    levels = RobustnessLevels(
+        model_errors=tuple(v / 100 for v in _numbers(model_errors, "--model-errors")),
+        parameters=None if parameters is None else tuple(p.strip() for p in parameters.split(",") if p.strip()),
+        noise=_numbers(noise_levels, "--noise"),
+        force_fractions=tuple(v / 100 for v in _numbers(force_fractions, "--force-fractions")), seed=seed)
+    sc = labc.load_scenario(scenario)
+    out = out_dir if out_dir is not None else Path("labc-robustness") / safe_folder_name(sc.name)
+    option = f"--out {out}" if out_dir is not None else f"output folder {out}"
+    words = [f"labc robustness {scenario}"]
+    for flag, value, default in (("--model-errors", model_errors, "-20,-10,-5,5,10,20"),
+                                 ("--parameters", parameters, None),
+                                 ("--noise", noise_levels, "1e-4,3e-4,1e-3,3e-3,1e-2"),
+                                 ("--force-fractions", force_fractions, "100,50,25,10"), ("--seed", seed, None)):
+        if value is not None and value != default:
+            words.append(f"{flag} {value}")
+    command = " ".join(words)
+    shown = sys.stderr.isatty() or os.environ.get("LABC_PROGRESS") == "1"
+    with OutputFolder(out, force=force, option=option, owner=f"robustness {sc.name}") as folder:
+        with tqdm(total=1, desc="robustness", unit="run", file=sys.stderr, leave=False, disable=not shown) as bar:
+            def progress(done: int, total: int, label: str) -> None:
+                bar.total = total
+                bar.set_postfix_str(label, refresh=False)
+                bar.update(done - bar.n)
+
+            result = run_robustness(sc, levels, progress=progress)
+        files = folder.write_tree(lambda staging: write_robustness(result, staging, command, fmt_list,
+                                                                   figures=not no_figures), last=("robustness.md",))
+        prune(folder, ("figures",), files)  # an earlier run's figures in other formats go
+    for family, title in TITLES.items():
+        click.echo(f"{title}: {degradation(result, family)}")
+    click.echo(f"{len(result.runs)} runs in {result.elapsed:.1f} s; wrote {len(files)} files in {out} "
+               "(robustness.csv, robustness.json, robustness.md" + ("" if no_figures else ", figures/") + ")")
+    if result.interrupted:
+        _err("interrupted: the runs made so far are written")
+        sys.exit(EXIT_INTERRUPTED)
+
+
+def _numbers(text: str, option: str) -> tuple[float, ...]:
+    """Comma-separated numbers of an option, or a one-line error naming it."""
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise click.BadParameter(f"{text!r}: give numbers separated by commas, e.g. 5,10,20", param_hint=option) from None
+    if not values:
+        raise click.BadParameter("empty; give numbers separated by commas", param_hint=option)
+    return values
+
+
+@cli.command()
+@click.argument("scenario", metavar="SCENARIO")
 @click.option("--grid", "grids", multiple=True, metavar="NAME=SPEC",
               help="A parameter and its values: NAME=START:STOP:NUM (NUM values, both ends included), "
                    "NAME=log:START:STOP:NUM (log spacing) or NAME=V1,V2,... Repeat for more parameters. NAME: a "

@@ -35,7 +35,8 @@ from labc.errors import OutputError, ScenarioError
 LOCK_FILE = ".labc.lock"
 OWNER_FILE = ".labc-owner"
 #: Files and folders a labc command writes; a folder holding any of them holds a run.
-RUN_MARKERS = ("result.json", "timeseries.csv", "report.md", "study.json", "runs.csv", "sweep.nc", "timeseries.nc")
+RUN_MARKERS = ("result.json", "timeseries.csv", "report.md", "study.json", "runs.csv", "sweep.nc", "timeseries.nc",
+               "robustness.json")
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._+-]+")
 
 
