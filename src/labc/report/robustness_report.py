@@ -240,13 +240,21 @@ def robustness_figure(result: RobustnessResult, out_dir: Path, formats: Sequence
             if len(groups) > 1:
                 top.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=len(groups), fontsize=6,
                            frameon=False, handlelength=1.5, columnspacing=1.0)
-            if family in ("noise", "force_limit"):
-                axes[-1, j].set_xscale("log")
-            if family == "force_limit":
-                fractions = sorted(set(result.levels.force_fractions))
-                axes[-1, j].invert_xaxis()  # tighter limits to the right: worse outwards, as in the other columns
-                axes[-1, j].set_xticks([100 * f for f in fractions], [f"{100 * f:g}" for f in fractions])
-                axes[-1, j].xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+            # Limits and ticks from the levels asked for, so that one level (or none completed) still reads.
+            bottom = axes[-1, j]
+            if family == "model_error":
+                widest = 100 * max([abs(v) for v in result.levels.model_errors] + [0.01])
+                bottom.set_xlim(-1.15 * widest, 1.15 * widest)
+            else:
+                values = sorted({r.level for r in runs if r.level > 0}) or [1.0]
+                shown = [100 * v for v in values] if family == "force_limit" else values
+                bottom.set_xscale("log")
+                bottom.set_xlim(min(shown) / 1.5, max(shown) * 1.5)
+                bottom.set_xticks(shown, [f"{v:g}" if family == "force_limit" else f"{v:.0e}".replace("e-0", "e-")
+                                          for v in shown])
+                bottom.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+                if family == "force_limit":
+                    bottom.invert_xaxis()  # tighter limits to the right: worse outwards, as in the other columns
             axes[-1, j].set_xlabel({"model_error": "model error, % of the true value",
                                     "noise": "noise std (m, rad; m/s, rad/s)",
                                     "force_limit": "force limit, % of the nominal peak"}[family])
@@ -266,7 +274,9 @@ def robustness_figure(result: RobustnessResult, out_dir: Path, formats: Sequence
                 row[0].yaxis.set_major_locator(matplotlib.ticker.LogLocator(subs=(1.0, 2.0, 5.0)))
             row[0].yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(label))
             row[0].yaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-        handles = [Line2D([], [], color="k", linestyle="--", linewidth=0.9, label="nominal run"),
+        status = nominal.result.status.value
+        handles = [Line2D([], [], color="k", linestyle="--", linewidth=0.9, label="nominal run" + (
+                       "" if status == "completed" else f" ({status} at t = {nominal.row['t_end']:.3g} s)")),
                    Line2D([], [], color="0.45", linestyle=":", linewidth=1.2, label="sampled, no noise")]
         handles += [Line2D([], [], linestyle="", marker=STATUS_MARKERS.get(s, "s"), color="k", markerfacecolor="white",
                            label=s) for s in sorted(seen)]
