@@ -227,3 +227,11 @@ def test_cli_bad_input_is_one_line(tmp_path, write_toml, capsys, args, needle):
     err = capsys.readouterr().err.strip().splitlines()
     assert code == EXIT_BAD_INPUT and len(err) == 1 and needle in err[0], err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_docs_scenario_is_the_issues_example():
+    from pathlib import Path
+
+    sc = labc.load_scenario(Path(__file__).parents[1] / "docs" / "robustness-ppr-path.toml")
+    assert sc.build_plant().lam == pytest.approx(0.3, rel=1e-14) and sc.duration == 20.0
+    assert model_parameters(sc, None) == ("m3", "I3", "l")
