@@ -16,8 +16,9 @@ Three families of runs over one nominal machine scenario, each run through
     ``level`` on each of q = (x, y, theta) (m, m, rad) and q_dot (m/s, m/s, rad/s), the
     same seed at every level (so the levels scale the same draws), read by the controller
     sampled every :data:`~labc.controllers.perturb.NOISE_SAMPLE_TIME` = 0.01 s (or the
-    scenario's ``simulation.sample_time``). Level 0 is the noise-free run of the same
-    sampled controller: the reference of this family, since sampling alone changes a run.
+    scenario's ``simulation.sample_time``, or a digital law's own sample time). Level 0 is
+    the noise-free run of the same sampled controller: the reference of this family, since
+    sampling alone changes a run.
 (c) **force limits** (``[limits]`` on the machine's inputs): each input saturated at a
     fraction of its own peak |F| in the nominal run, each input alone and all together.
 
@@ -25,7 +26,8 @@ The nominal run is the scenario without the keys the families set (its own
 ``[plant.model_error]``, ``[noise]`` and limits on the machine's inputs are dropped, and a
 note says so); it is the reference row. Each row: the status (``left_region`` when the
 machine left the region of its chained-form map, ``diverged``, ``singular``, ...), when the
-run ended, the final |e1|, |e2|, |e3| and ``converged`` of the run summary, the IAE of e1..e3
+run ended, the final |e1|, |e2|, |e3|, their largest (``final_target_error``) and
+``converged`` of the run summary, the IAE of e1..e3
 (:func:`labc.analysis.metrics.integral_metrics`, over the simulated part: a run that
 stopped early has smaller integrals, its status says so), the peak |F| of each input (the
 forces the machine received, after any limit) and the peak |theta|.
@@ -303,13 +305,15 @@ def run_robustness(scenario: Any, levels: RobustnessLevels = RobustnessLevels(),
     """
     import labc
     from labc.controllers.perturb import NOISE_SAMPLE_TIME
+    from labc.simulate import sampled_at_own_time
 
     levels.check()
     nominal, notes = nominal_scenario(scenario)
     plant = nominal.build_plant()
     parameters = model_parameters(nominal, levels.parameters)
     seed = levels.seed if levels.seed is not None else int((scenario.noise or {}).get("seed", DEFAULT_SEED))
-    sample_time = nominal.simulation.sample_time or NOISE_SAMPLE_TIME
+    # A digital law with a sample time of its own (NMPC) keeps it; the others get the noise's default.
+    sample_time = sampled_at_own_time(nominal, nominal.build_controller()).simulation.sample_time or NOISE_SAMPLE_TIME
     resolved = RobustnessLevels(tuple(map(float, levels.model_errors)), parameters, tuple(map(float, levels.noise)),
                                 tuple(map(float, levels.force_fractions)), seed)
     out = RobustnessResult(scenario=nominal, levels=resolved, columns=columns_for(plant.input_names), notes=notes,
