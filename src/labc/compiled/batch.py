@@ -18,6 +18,7 @@ engines give the same statuses, stop times and zeros, and the same metrics.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from pathlib import Path
 from types import SimpleNamespace
@@ -26,6 +27,7 @@ import numba
 import numpy as np
 
 from labc.compiled import kernels as K
+from labc.compiled.interrupts import deferred_interrupt
 from labc.compiled.loops import chained_derivative, labc_chained_rhs_direct
 from labc.compiled.programs import NotCompilable
 from labc.analysis.summary_core import summary_row
@@ -260,12 +262,15 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     per_slice = -(-n_steps // slices)
     reported = 0
     k_end = 0
+    first = True  # the first call compiles (or loads) the kernel: a Ctrl-C then waits until it is done
     try:
         while np.any((code == RUNNING) | (code == START) | (code == RESUME)):
             k_end = min(n_steps, k_end + per_slice)
             while True:
-                advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
-                                options.divergence_bound, acc, row_index, counts, bands)
+                with deferred_interrupt() if first else contextlib.nullcontext():
+                    first = False
+                    advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
+                                    options.divergence_bound, acc, row_index, counts, bands)
                 if not np.any((code == AT_ZERO) | (code == RUNAWAY)):
                     break
                 hand_back()
