@@ -31,7 +31,8 @@ from typing import ClassVar
 import numpy as np
 
 from labc.plants.base import register_plant
-from labc.plants.planar import DEFAULT_THETA_MAX, PlanarMachine, positive
+from labc.plants.planar import DEFAULT_THETA_MAX, PlanarMachine, _stack, positive
+from labc.plants.planar_core import hovercraft_accelerations_core, hovercraft_forces_core
 
 
 @register_plant
@@ -72,24 +73,11 @@ class Hovercraft(PlanarMachine):
         return 0.5 * self.m * (x[..., 3] ** 2 + x[..., 4] ** 2) + 0.5 * self.J * x[..., 5] ** 2
 
     def accelerations(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``(x'', y'', theta'')`` under the inputs (module docstring)."""
+        """``(x'', y'', theta'')`` under the inputs (module docstring; :func:`~labc.plants.planar_core.hovercraft_accelerations_core`)."""
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
-        th = x[..., 2]
-        c, s = np.cos(th), np.sin(th)
-        F, G = u[..., 0], u[..., 1]
-        lateral = G if self.d > 0 else 0.0 * G
-        acc = np.empty(np.broadcast_shapes(th.shape, u.shape[:-1]) + (3,))
-        acc[..., 0] = (F * c - lateral * s) / self.m
-        acc[..., 1] = (F * s + lateral * c) / self.m
-        acc[..., 2] = (-self.d * G if self.d > 0 else G) / self.J
-        return acc
+        return _stack(hovercraft_accelerations_core(x[..., 2], u[..., 0], u[..., 1], self.m, self.J, self.d))
 
     def forces(self, x: np.ndarray, acc: np.ndarray) -> np.ndarray:
         """The inputs that give ``acc``: F from the acceleration along the heading, the second from theta''."""
         x, acc = np.asarray(x, dtype=float), np.asarray(acc, dtype=float)
-        th = x[..., 2]
-        c, s = np.cos(th), np.sin(th)
-        out = np.empty(acc.shape[:-1] + (2,))
-        out[..., 0] = self.m * (acc[..., 0] * c + acc[..., 1] * s)
-        out[..., 1] = -self.J * acc[..., 2] / self.d if self.d > 0 else self.J * acc[..., 2]
-        return out
+        return _stack(hovercraft_forces_core(x[..., 2], acc[..., 0], acc[..., 1], acc[..., 2], self.m, self.J, self.d))

@@ -27,6 +27,8 @@ from typing import Any, ClassVar
 import numpy as np
 
 from labc.plants.base import Plant
+from labc.plants.planar_core import (accelerations_from_chained_core, chained_from_accelerations_core,
+                                     from_chained_core, to_chained_core, validity_margin_core)
 
 #: The physical state of a planar machine, in array order.
 PLANAR_STATE_NAMES: tuple[str, ...] = ("x", "y", "theta", "x_dot", "y_dot", "theta_dot")
@@ -37,6 +39,15 @@ DEFAULT_THETA_MAX = 1.5
 def _split(a: np.ndarray) -> tuple[np.ndarray, ...]:
     a = np.asarray(a, dtype=float)
     return tuple(a[..., i] for i in range(a.shape[-1]))
+
+
+def _stack(parts: tuple) -> np.ndarray:
+    """The components a core function returned, as one array ``(..., len(parts))`` (broadcast together)."""
+    shape = np.broadcast_shapes(*(np.shape(p) for p in parts))
+    out = np.empty(shape + (len(parts),))
+    for i, p in enumerate(parts):
+        out[..., i] = p
+    return out
 
 
 class PlanarMachine(Plant):
@@ -93,60 +104,28 @@ class PlanarMachine(Plant):
 
     # -- the exact map to the chained form --------------------------------------------------
     def to_chained(self, x: np.ndarray) -> np.ndarray:
-        """``(xi1, xi2, xi3, xi1', xi2', xi3')`` of the machine state (module docstring)."""
-        q1, q2, th, v1, v2, w = _split(x)
-        c, s, lam = np.cos(th), np.sin(th), self.lam
-        xi = np.empty(np.shape(q1) + (6,))
-        xi[..., 0] = q1 + lam * (c - 1.0)
-        xi[..., 1] = np.tan(th)
-        xi[..., 2] = q2 + lam * s
-        xi[..., 3] = v1 - lam * s * w
-        xi[..., 4] = w / (c * c)
-        xi[..., 5] = v2 + lam * c * w
-        return xi
+        """``(xi1, xi2, xi3, xi1', xi2', xi3')`` of the machine state (:func:`~labc.plants.planar_core.to_chained_core`)."""
+        return _stack(to_chained_core(*_split(x), self.lam))
 
     def from_chained(self, xi: np.ndarray) -> np.ndarray:
         """The machine state of a chained state (|theta| < pi/2): the inverse of :meth:`to_chained`."""
-        a1, a2, a3, b1, b2, b3 = _split(xi)
-        th = np.arctan(a2)
-        c, s, lam = np.cos(th), np.sin(th), self.lam
-        w = b2 * c * c
-        x = np.empty(np.shape(a1) + (6,))
-        x[..., 0] = a1 - lam * (c - 1.0)
-        x[..., 1] = a3 - lam * s
-        x[..., 2] = th
-        x[..., 3] = b1 + lam * s * w
-        x[..., 4] = b3 - lam * c * w
-        x[..., 5] = w
-        return x
+        return _stack(from_chained_core(*_split(xi), self.lam))
 
     def accelerations_from_chained(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """``(x'', y'', theta'')`` that give the chained inputs ``v = (u1, u2)`` at machine state ``x``.
 
         From xi2 = tan theta: theta'' = u2 cos^2 theta - 2 tan theta theta'^2; then
         x'' = u1 + lam (sin theta theta'' + cos theta theta'^2) and
-        y'' = tan theta u1 - lam (cos theta theta'' - sin theta theta'^2).
+        y'' = tan theta u1 - lam (cos theta theta'' - sin theta theta'^2)
+        (:func:`~labc.plants.planar_core.accelerations_from_chained_core`).
         """
-        th, w = np.asarray(x, dtype=float)[..., 2], np.asarray(x, dtype=float)[..., 5]
-        v = np.asarray(v, dtype=float)
-        u1, u2 = v[..., 0], v[..., 1]
-        c, s, lam = np.cos(th), np.sin(th), self.lam
-        th_dd = u2 * c * c - 2.0 * np.tan(th) * w * w
-        acc = np.empty(np.broadcast_shapes(np.shape(th), np.shape(u1)) + (3,))
-        acc[..., 0] = u1 + lam * (s * th_dd + c * w * w)
-        acc[..., 1] = np.tan(th) * u1 - lam * (c * th_dd - s * w * w)
-        acc[..., 2] = th_dd
-        return acc
+        x, v = np.asarray(x, dtype=float), np.asarray(v, dtype=float)
+        return _stack(accelerations_from_chained_core(x[..., 2], x[..., 5], v[..., 0], v[..., 1], self.lam))
 
     def chained_from_accelerations(self, x: np.ndarray, acc: np.ndarray) -> np.ndarray:
         """``(u1, u2) = (xi1'', xi2'')`` of machine accelerations ``acc`` at state ``x``."""
-        th, w = np.asarray(x, dtype=float)[..., 2], np.asarray(x, dtype=float)[..., 5]
-        acc = np.asarray(acc, dtype=float)
-        c, s, lam = np.cos(th), np.sin(th), self.lam
-        v = np.empty(np.broadcast_shapes(np.shape(th), acc.shape[:-1]) + (2,))
-        v[..., 0] = acc[..., 0] - lam * (s * acc[..., 2] + c * w * w)
-        v[..., 1] = (acc[..., 2] + 2.0 * np.tan(th) * w * w) / (c * c)
-        return v
+        x, acc = np.asarray(x, dtype=float), np.asarray(acc, dtype=float)
+        return _stack(chained_from_accelerations_core(x[..., 2], x[..., 5], acc[..., 0], acc[..., 2], self.lam))
 
     def inputs_from_chained(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """The machine's inputs that produce the chained inputs ``v`` (exact; |theta| < pi/2)."""
@@ -181,7 +160,7 @@ class PlanarMachine(Plant):
 
     def validity_margin(self, x: np.ndarray) -> np.ndarray:
         """theta_max - |theta|: positive while the machine is where its map holds."""
-        return self.theta_max - np.abs(np.asarray(x, dtype=float)[..., 2])
+        return validity_margin_core(np.asarray(x, dtype=float)[..., 2], self.theta_max)
 
     def left_region_message(self, t: float, x: np.ndarray) -> str:
         th = float(np.asarray(x, dtype=float)[..., 2].reshape(-1)[0])

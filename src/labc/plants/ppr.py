@@ -34,7 +34,8 @@ from typing import ClassVar
 import numpy as np
 
 from labc.plants.base import register_plant
-from labc.plants.planar import DEFAULT_THETA_MAX, PlanarMachine, positive
+from labc.plants.planar import DEFAULT_THETA_MAX, PlanarMachine, _stack, positive
+from labc.plants.planar_core import ppr_accelerations_core, ppr_forces_core
 
 
 @register_plant
@@ -98,31 +99,14 @@ class PPRManipulator(PlanarMachine):
         return 0.5 * np.einsum("...i,...ij,...j->...", qd, self.mass_matrix(x[..., 2]), qd)
 
     def accelerations(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``(x'', y'', theta'')`` under forces ``u = (F1, F2)``: M q'' = F + centripetal terms, solved."""
+        """``(x'', y'', theta'')`` under forces ``u = (F1, F2)``: M q'' = F + centripetal terms, solved
+        (:func:`~labc.plants.planar_core.ppr_accelerations_core`)."""
         x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float)
-        th, w = x[..., 2], x[..., 5]
-        c, s, ml = np.cos(th), np.sin(th), self.m3 * self.l
-        a, b = self.m1 + self.m2 + self.m3, self.m2 + self.m3
-        k = 1.0 / self.lam  # theta'' = k (sin theta x'' - cos theta y''), the passive joint
-        r1 = u[..., 0] + ml * c * w * w
-        r2 = u[..., 1] + ml * s * w * w
-        # Rows 1 and 2 with theta'' eliminated: a 2x2 system in (x'', y'').
-        a11, a12 = a - ml * k * s * s, ml * k * s * c
-        a21, a22 = a12, b - ml * k * c * c
-        det = a11 * a22 - a12 * a21
-        xdd = (r1 * a22 - a12 * r2) / det
-        ydd = (a11 * r2 - a21 * r1) / det
-        acc = np.empty(np.broadcast_shapes(th.shape, u.shape[:-1]) + (3,))
-        acc[..., 0], acc[..., 1] = xdd, ydd
-        acc[..., 2] = k * (s * xdd - c * ydd)
-        return acc
+        return _stack(ppr_accelerations_core(x[..., 2], x[..., 5], u[..., 0], u[..., 1], self.m1, self.m2, self.m3,
+                                             self.l, self.lam))
 
     def forces(self, x: np.ndarray, acc: np.ndarray) -> np.ndarray:
         """``(F1, F2)`` that give the accelerations ``acc`` (rows 1 and 2 of the Euler-Lagrange equations)."""
         x, acc = np.asarray(x, dtype=float), np.asarray(acc, dtype=float)
-        th, w = x[..., 2], x[..., 5]
-        c, s, ml = np.cos(th), np.sin(th), self.m3 * self.l
-        F = np.empty(acc.shape[:-1] + (2,))
-        F[..., 0] = (self.m1 + self.m2 + self.m3) * acc[..., 0] - ml * (s * acc[..., 2] + c * w * w)
-        F[..., 1] = (self.m2 + self.m3) * acc[..., 1] + ml * (c * acc[..., 2] - s * w * w)
-        return F
+        return _stack(ppr_forces_core(x[..., 2], x[..., 5], acc[..., 0], acc[..., 1], acc[..., 2], self.m1, self.m2,
+                                      self.m3, self.l))
