@@ -1,13 +1,20 @@
 """The planar machines' arithmetic, written once for every engine.
 
 The functions here take plain numbers or NumPy arrays (any batch shape, broadcasting) and use
-nothing but arithmetic, ``np.sin``, ``np.cos``, ``np.tan``, ``np.arctan`` and ``np.abs``,
+nothing but arithmetic, ``np.sin``, ``np.cos``, ``np.arctan`` and ``np.abs``,
 which NumPy applies elementwise and Numba compiles for scalars (as
 :mod:`labc.controllers.labc_core` does for the LABC law). The NumPy methods of
 :class:`~labc.plants.planar.PlanarMachine`, :class:`~labc.plants.ppr.PPRManipulator` and
 :class:`~labc.plants.hovercraft.Hovercraft` call them, and the compiled engine
 (``labc.compiled.machines``) compiles these very functions: there is no second copy of a map
 or of a machine's dynamics to drift.
+
+tan theta is computed as sin theta / cos theta, not with ``np.tan``: NumPy's float64 ``tan``
+is its own vectorised routine, which differs from the C library's ``tan`` that Numba calls in
+the last bit for about 1 angle in 200, while NumPy's ``sin`` and ``cos`` gave the C library's
+values for all of 200 000 angles in (-1.6, 1.6) on the machine of docs/performance.md. There
+the two engines compute the same floats for a machine's maps and dynamics (elsewhere they
+agree to rounding).
 
 A state is passed as its six components ``(x, y, theta, x_dot, y_dot, theta_dot)`` (only those
 a function needs), accelerations as ``(x'', y'', theta'')``; every function returns a tuple.
@@ -24,7 +31,7 @@ import numpy as np
 def to_chained_core(q1, q2, th, v1, v2, w, lam):
     """``(xi1, xi2, xi3, xi1', xi2', xi3')`` of the machine state; ``lam``: the distance to P, m."""
     c, s = np.cos(th), np.sin(th)
-    return (q1 + lam * (c - 1.0), np.tan(th), q2 + lam * s,
+    return (q1 + lam * (c - 1.0), s / c, q2 + lam * s,
             v1 - lam * s * w, w / (c * c), v2 + lam * c * w)
 
 
@@ -44,16 +51,17 @@ def accelerations_from_chained_core(th, w, u1, u2, lam):
     y'' = tan theta u1 - lam (cos theta theta'' - sin theta theta'^2).
     """
     c, s = np.cos(th), np.sin(th)
-    th_dd = u2 * c * c - 2.0 * np.tan(th) * w * w
+    tn = s / c  # tan theta (module docstring)
+    th_dd = u2 * c * c - 2.0 * tn * w * w
     return (u1 + lam * (s * th_dd + c * w * w),
-            np.tan(th) * u1 - lam * (c * th_dd - s * w * w),
+            tn * u1 - lam * (c * th_dd - s * w * w),
             th_dd)
 
 
 def chained_from_accelerations_core(th, w, xdd, thdd, lam):
     """``(u1, u2) = (xi1'', xi2'')`` of the machine's accelerations (y'' does not enter)."""
     c, s = np.cos(th), np.sin(th)
-    return xdd - lam * (s * thdd + c * w * w), (thdd + 2.0 * np.tan(th) * w * w) / (c * c)
+    return xdd - lam * (s * thdd + c * w * w), (thdd + 2.0 * (s / c) * w * w) / (c * c)  # s / c: tan theta
 
 
 def validity_margin_core(th, theta_max):
