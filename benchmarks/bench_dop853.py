@@ -50,7 +50,7 @@ def check(t, y, f, fp, ip):
 fp, ip, y, e = np.array([5.0]), np.zeros(1, np.int64), np.array([2.0, 0.0]), np.empty(0)
 f, h = dop853.initial_state(rhs, fp, ip, 0.0, y, 1.0, 1e-6, 1e-9, np.inf, 0.0)
 dop853.advance(rhs, check, fp, ip, 0.0, y, f, h, 1.0, 1e-6, 1e-9, np.inf, 10, e, 0, np.empty((0, 2)), e, 0,
-               dop853.work_array(2))
+               dop853.work_array(2), -1, 0, dop853.component)
 t3 = time.perf_counter()
 print(json.dumps({"numba": t1 - t0, "import": t2 - t1, "first_call": t3 - t2}))
 """
@@ -111,7 +111,8 @@ def main() -> None:
         t, i_out, steps = 0.0, 0, 0
         while True:  # as a caller does: pieces of 1000 steps
             status, t, _, h, i_out, n_acc, *_ = dop853.advance(rhs, check, fp, ip, t, y, f, h, t_end, RTOL, ATOL,
-                                                               np.inf, 1000, t_eval, i_out, y_out, none, 0, work)
+                                                               np.inf, 1000, t_eval, i_out, y_out, none, 0, work, -1, 0,
+                                                               dop853.component)
             steps += n_acc
             if status != 1:
                 return status, steps, y_out

@@ -167,11 +167,12 @@ def test_a_threshold_far_from_any_zero_is_noted_the_same_way():
 
 
 def _continuous_scenarios():
-    """Every shipped scenario `labc run` integrates continuously, and variants of the laws and limits."""
+    """Every shipped scenario `labc run` integrates continuously (the machines' too), and variants of the laws and
+    limits (more machine variants: tests/test_compiled_machines.py)."""
     from labc.shipped import shipped_scenarios
 
     cases = [(name, labc.load_scenario(name)) for name in sorted(shipped_scenarios())]
-    cases = [(name, sc) for name, sc in cases if not sc.simulation.sampled and sc.plant["kind"] == "chained"]
+    cases = [(name, sc) for name, sc in cases if not sc.simulation.sampled]
     variants = {"damped": ("paper-positioning", {"law": {"sacrificed": "damped", "epsilon": 0.01}}),
                 "damped-tracking": ("paper-tracking", {"law": {"sacrificed": "damped", "epsilon": 1e-3}}),
                 "limited": ("paper-positioning", {"limits": {"u1": 0.05, "u2": 0.01}}),
@@ -188,15 +189,19 @@ CONTINUOUS = _continuous_scenarios()
 def test_the_cases_cover_every_shipped_continuous_scenario():
     names = {name for name, _ in CONTINUOUS}
     assert {"paper-tracking", "paper-positioning", "paper-positioning-planned"} <= names
+    assert {"ppr-path", "ppr-park", "hovercraft-park"} <= names
     assert "paper-positioning-sampled" not in names
 
 
-def test_a_machine_runs_on_the_python_engine_and_says_why():
-    """The compiled kernels integrate the chained form; a machine's run says it fell back, and why."""
+def test_a_machine_runs_on_the_compiled_engine():
+    """The compiled kernels integrate the planar machines through their maps: a machine's run is compiled by
+    default, with nothing to say about it, and ``engine="python"`` still runs SciPy."""
     res = labc.simulate(labc.load_scenario("ppr-park"), output_step=0.5)
-    assert res.metadata["simulator"]["engine"] == "python"
-    assert "plant 'ppr' has no compiled kernel" in res.metadata["simulator"]["engine_fallback"]
-    assert any("it ran on the python engine" in n for n in res.notes)
+    assert res.metadata["simulator"]["engine"] == "compiled"
+    assert res.metadata["simulator"]["engine_fallback"] is None
+    assert not any("engine" in n for n in res.notes)
+    checked = labc.simulate(labc.load_scenario("ppr-park"), output_step=0.5, engine="python")
+    assert checked.metadata["simulator"]["engine"] == "python"
 
 
 @pytest.mark.parametrize("name, sc", CONTINUOUS, ids=[name for name, _ in CONTINUOUS])

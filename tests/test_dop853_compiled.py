@@ -147,7 +147,7 @@ def run_compiled(p: Problem, t_eval=None, stop_times=EMPTY, first_step=0.0, max_
     i_out = n_acc = n_rej = 0
     while True:
         res = dop.advance(p.rhs, check, fp, iparams, t, y, f, h, p.t_end, p.rtol, p.atol, p.max_step, max_steps,
-                          t_out, i_out, y_out, stop_times, 0, work, -1, 0)
+                          t_out, i_out, y_out, stop_times, 0, work, -1, 0, dop.component)
         status, t, t_old, h, i_out, na, nr, nfev, code = res
         n_acc += na
         n_rej += nr
@@ -351,7 +351,7 @@ def test_stop_time_then_continue():
     while True:
         status, t, t_old, h, i_out, *_ = dop.advance(p.rhs, never, p.fparams, NO_INTS, t, y, f, h, p.t_end, p.rtol,
                                                      p.atol, p.max_step, 10**9, t_eval, i_out, y_out, stops,
-                                                     i_stop, work, -1, 0)
+                                                     i_stop, work, -1, 0, dop.component)
         if status != 3:
             break
         while i_stop < stops.size and stops[i_stop] <= t:  # two stops may fall in one step
@@ -385,7 +385,7 @@ def test_max_steps_status():
     f, h = dop.initial_state(p.rhs, p.fparams, NO_INTS, 0.0, y, p.t_end, p.rtol, p.atol, p.max_step, 0.0)
     work = dop.work_array(2)
     res = dop.advance(p.rhs, never, p.fparams, NO_INTS, 0.0, y, f, h, p.t_end, p.rtol, p.atol, p.max_step, 5,
-                      EMPTY, 0, np.empty((0, 2)), EMPTY, 0, work, -1, 0)
+                      EMPTY, 0, np.empty((0, 2)), EMPTY, 0, work, -1, 0, dop.component)
     status, t, t_old, h, i_out, n_acc, n_rej, n_fev, code = res
     assert status == 1 and n_acc == 5 and n_fev == 12 * (n_acc + n_rej) + 3
     # the work array holds the last step's interpolant: it ends on y
@@ -403,7 +403,7 @@ def test_empty_interval():
     assert h == 0.0
     y_out = np.empty((2, 2))
     res = dop.advance(p.rhs, never, p.fparams, NO_INTS, 1.0, y, f, h, 1.0, p.rtol, p.atol, np.inf, 10,
-                      np.array([1.0, 2.0]), 0, y_out, EMPTY, 0, dop.work_array(2), -1, 0)
+                      np.array([1.0, 2.0]), 0, y_out, EMPTY, 0, dop.work_array(2), -1, 0, dop.component)
     assert res[0] == 0 and res[4] == 1 and res[5] == 0
     assert np.array_equal(y_out[0], y)
 
@@ -435,10 +435,11 @@ def test_two_stop_times_in_one_step():
     f, h = dop.initial_state(p.rhs, p.fparams, NO_INTS, 0.0, y, p.t_end, p.rtol, p.atol, p.max_step, 0.0)
     work = dop.work_array(2)
     args = (p.t_end, p.rtol, p.atol, p.max_step, 10**9, EMPTY, 0, np.empty((0, 2)), stops)
-    first = dop.advance(p.rhs, never, p.fparams, NO_INTS, 0.0, y, f, h, *args, 0, work, -1, 0)
+    first = dop.advance(p.rhs, never, p.fparams, NO_INTS, 0.0, y, f, h, *args, 0, work, -1, 0, dop.component)
     assert first[0] == 3 and first[2] < stops[1] <= first[1]
     y_at = y.copy()
-    second = dop.advance(p.rhs, never, p.fparams, NO_INTS, first[1], y, f, first[3], *args, 1, work, -1, 0)
+    second = dop.advance(p.rhs, never, p.fparams, NO_INTS, first[1], y, f, first[3], *args, 1, work, -1, 0,
+                         dop.component)
     assert second[0] == 3 and second[1:4] == first[1:4] and second[5:8] == (0, 0, 0)
     assert np.array_equal(y, y_at)
     a, b = np.empty(2), np.empty(2)
@@ -452,7 +453,7 @@ def test_stop_time_at_the_start():
     y = np.array(p.y0, dtype=float)
     f, h = dop.initial_state(p.rhs, p.fparams, NO_INTS, 0.0, y, p.t_end, p.rtol, p.atol, p.max_step, 0.0)
     res = dop.advance(p.rhs, never, p.fparams, NO_INTS, 0.0, y, f, h, p.t_end, p.rtol, p.atol, p.max_step, 10,
-                      np.array([0.0]), 0, np.empty((1, 2)), np.array([0.0]), 0, dop.work_array(2), -1, 0)
+                      np.array([0.0]), 0, np.empty((1, 2)), np.array([0.0]), 0, dop.work_array(2), -1, 0, dop.component)
     status, t, t_old, h_next, i_out, n_acc, *_ = res
     assert (status, t, t_old, h_next, i_out, n_acc) == (3, 0.0, 0.0, h, 0, 0)
 
@@ -484,7 +485,7 @@ def test_scan_flags_the_steps_whose_dense_output_changes_sign():
     while True:
         status, t, t_old, h, i_out, *_ = dop.advance(p.rhs, never, p.fparams, NO_INTS, t, y, f, h, p.t_end, p.rtol,
                                                      p.atol, np.inf, 10**9, EMPTY, i_out, np.empty((0, 2)), EMPTY,
-                                                     0, work, 0, 5)
+                                                     0, work, 0, 5, dop.component)
         if status == 4:
             flagged.append(t)
         elif status == 0:

@@ -20,7 +20,7 @@ progress) between calls::
     while True:
         status, t, t_old, h, i_out, *_ = advance(rhs, check, fparams, iparams, t, y, f, h, t_bound,
                                                  rtol, atol, max_step, 1000, t_out, i_out, y_out,
-                                                 stop_times, i_stop, work, -1, 0)
+                                                 stop_times, i_stop, work, -1, 0, component)
         if status != 1:
             break
 
@@ -48,8 +48,10 @@ from numba.extending import intrinsic
 __all__ = [
     "CHECK_SIGNATURE",
     "RHS_SIGNATURE",
+    "SCAN_SIGNATURE",
     "WORK_ROWS",
     "advance",
+    "component",
     "dense_eval",
     "initial_state",
     "libm_pow",
@@ -294,8 +296,12 @@ _MAT = types.Array(types.float64, 2, "C")
 RHS_SIGNATURE = types.void(types.float64, _VEC, _VEC, _IVEC, _VEC)
 #: ``check(t, y, f, fparams, iparams) -> int``: nonzero stops :func:`advance`.
 CHECK_SIGNATURE = types.int64(types.float64, _VEC, _VEC, _VEC, _IVEC)
+#: ``scanned(y, fparams, iparams, scan) -> float``: the value :func:`advance` scans for zeros at a state
+#: of the dense output (:func:`component`: ``y[scan]``).
+SCAN_SIGNATURE = types.float64(_VEC, _VEC, _IVEC, types.int64)
 _RHS = types.FunctionType(RHS_SIGNATURE)
 _CHECK = types.FunctionType(CHECK_SIGNATURE)
+_SCANNED = types.FunctionType(SCAN_SIGNATURE)
 
 _JIT = dict(cache=True, error_model="numpy")
 
@@ -629,9 +635,15 @@ def _step_dense_output(rhs, fparams, iparams, t_old, t, h, y, f, work):
     return 3
 
 
+@numba.njit(types.float64(_VEC, _VEC, _IVEC, types.int64), **_JIT)
+def component(y, fparams, iparams, scan):
+    """The scanned value of a plain component: ``y[scan]`` (a ``scanned`` function for :func:`advance`)."""
+    return y[scan]
+
+
 @numba.njit(**_JIT)
-def _may_cross_zero(work, t_old, t_new, h, component, points):
-    """False when component ``component`` of the step's dense output has one strict sign at ``points`` times.
+def _may_cross_zero(work, t_old, t_new, h, scanned, fparams, iparams, scan, points):
+    """False when ``scanned`` of the step's dense output has one strict sign at ``points`` times.
 
     ``h = t_new - t_old``; the times are those of ``np.linspace(t_old, t_new, points)`` (``i * step + t_old``,
     the last one the end of the step); a value within ``4 eps`` of the largest counts as
@@ -639,13 +651,18 @@ def _may_cross_zero(work, t_old, t_new, h, component, points):
     """
     y_old = work[ROW_Y_OLD]
     F = work[ROW_F:ROW_F + INTERPOLATOR_POWER]
+    state = work[ROW_TMP]  # free once the step is accepted (dense_eval reads F and y_old only)
+    n = y_old.size
     step = h / (points - 1)
     first = 0.0
     largest = 0.0
     smallest = np.inf
     for j in range(points):
         s = t_new if j == points - 1 else j * step + t_old
-        v = _dense_component(F, y_old, (s - t_old) / h, component)
+        x = (s - t_old) / h
+        for i in range(n):
+            state[i] = _dense_component(F, y_old, x, i)
+        v = scanned(state, fparams, iparams, scan)
         if not (v > 0.0 or v < 0.0):  # zero or NaN
             return True
         if j == 0:
@@ -663,10 +680,10 @@ _ADVANCE_RESULT = types.Tuple((types.int64, types.float64, types.float64, types.
 
 @numba.njit(_ADVANCE_RESULT(_RHS, _CHECK, _VEC, _IVEC, types.float64, _VEC, _VEC, types.float64, types.float64,
                             types.float64, types.float64, types.float64, types.int64, _VEC, types.int64, _MAT,
-                            _VEC, types.int64, _MAT, types.int64, types.int64),
+                            _VEC, types.int64, _MAT, types.int64, types.int64, _SCANNED),
             **_JIT)
 def advance(rhs, check, fparams, iparams, t, y, f, h, t_bound, rtol, atol, max_step, max_steps,
-            t_out, i_out, y_out, stop_times, i_stop, work, scan, scan_points):
+            t_out, i_out, y_out, stop_times, i_stop, work, scan, scan_points, scanned):
     """Take up to ``max_steps`` accepted DOP853 steps from ``(t, y, f)`` towards ``t_bound``.
 
     Each step is SciPy's ``RungeKutta._step_impl``: the proposed step is clipped to
@@ -684,10 +701,11 @@ def advance(rhs, check, fparams, iparams, t, y, f, h, t_bound, rtol, atol, max_s
        the step has passed a stop time, ``stop_times[i_stop] <= t_new``, only the outputs
        strictly before it are written;
     2. ``code = check(t_new, y_new, f_new, fparams, iparams)``;
-    3. with ``scan >= 0``, component ``scan`` of the step's dense output is evaluated at
-       ``scan_points`` evenly spaced times from ``t_old`` to ``t_new`` (as ``np.linspace``
-       spaces them): the step *may cross zero* unless every value is nonzero, of the sign
-       of the first, and larger than rounding (``4 eps`` of the largest);
+    3. with ``scan >= 0``, ``scanned(state, fparams, iparams, scan)`` of the step's dense
+       output (component ``scan`` with :func:`component`) is evaluated at ``scan_points``
+       evenly spaced times from ``t_old`` to ``t_new`` (as ``np.linspace`` spaces them): the
+       step *may cross zero* unless every value is nonzero, of the sign of the first, and
+       larger than rounding (``4 eps`` of the largest);
     4. the call returns with status 3 if the step passed a stop time, else with status 4
        if it may cross zero, else with status 2 if ``code`` is nonzero, else with status 0
        if ``t_new`` is ``t_bound``.
@@ -740,8 +758,12 @@ def advance(rhs, check, fparams, iparams, t, y, f, h, t_bound, rtol, atol, max_s
     scan : int
         A component whose zeros the caller looks for on every step's dense output (the
         interpolant is then made after every step, 3 evaluations of ``rhs``); -1: none.
+        Passed to ``scanned``, which may compute the value it stands for from the state.
     scan_points : int
         How many points of each step the scan evaluates (at least 2).
+    scanned : numba function of signature :data:`SCAN_SIGNATURE`
+        The scanned value at a state: :func:`component` for component ``scan`` itself, or a
+        function of the state (a machine's xi1, through its map).
 
     Returns
     -------
@@ -897,7 +919,7 @@ def advance(rhs, check, fparams, iparams, t, y, f, h, t_bound, rtol, atol, max_s
             if not dense_ready:
                 n_fev += _step_dense_output(rhs, fparams, iparams, t_old, t, h_step, y, f, work)
                 dense_ready = True
-            if _may_cross_zero(work, t_old, t, h_step, scan, scan_points):
+            if _may_cross_zero(work, t_old, t, h_step, scanned, fparams, iparams, scan, scan_points):
                 status = 4
                 break
         if code != 0:

@@ -10,14 +10,16 @@ kernel only checks, after each step, the conditions on which those rules act, an
 control back when one holds. So both engines give the same statuses, zeros and messages, and
 the same numbers to the last few bits.
 
-Compiled today, on the chained form: the LABC law (any sacrificed-variable rule, input limits;
-exact derivatives), and the baselines ``cascade`` (references that give xi2), ``sigma``
-(whose zeros of xi1 are not predicted: the kernel scans xi1 on every step's dense output and
-hands each step that may cross zero to the shared scan) and ``flatness`` (a dynamic
-controller: the integrated state is the loop's, the chained state then u1 and u1'; its zeros
-of u1 are predicted, as LABC's of D). Other pairs raise
-:class:`NotCompilable` and :func:`labc.simulate` runs them on the python engine, saying so in
-a note.
+Compiled today: the LABC law (any sacrificed-variable rule, input limits; exact derivatives),
+and the baselines ``cascade`` (references that give xi2), ``sigma`` (whose zeros of xi1 are
+not predicted: the kernel scans xi1 on every step's dense output and hands each step that may
+cross zero to the shared scan) and ``flatness`` (a dynamic controller: the integrated state is
+the loop's, the plant's then u1 and u1'; its zeros of u1 are predicted, as LABC's of D), each
+on the chained form and on the planar machines (the PPR arm, the hovercraft; a model of other
+parameters, limits on the machine's forces: :mod:`labc.compiled.machines`). A machine that
+leaves the region of its map stops as ``left_region`` at the border located by the shared
+rules on the step's dense output. Other pairs raise :class:`NotCompilable` and
+:func:`labc.simulate` runs them on the python engine, saying so in a note.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from labc.compiled.programs import CONST, POLY, TIME, TRUNC, UNTIL, NotCompilabl
 from labc.outcome import Stop
 from labc.simulate.continuous import DEFAULT_OUTPUT_STEP, ContinuousOptions, output_grid
 from labc.simulate.loop import ClosedLoop
-from labc.simulate.record import RunRecord
+from labc.simulate.record import RunRecord, region_stop
 from labc.simulate.stops import StopRules, interrupted
 
 #: Accepted steps per call into the kernel: between calls the engine is responsive to Ctrl-C.
@@ -41,9 +43,35 @@ STEPS_PER_CALL = 2000
 #: The compiled controllers: the law of each class (``labc.compiled.kernels.LAW_CODES``).
 #: The baselines run continuous loops one at a time (not in the batch kernel).
 BASELINES = ("cascade", "sigma", "flatness")
-#: The length of the state each law's kernels integrate: the chained form's six, then the
-#: controller's own (the flatness law's u1 and u1').
+#: The length of the state each law's kernels integrate: the chained form's (or a machine's) six,
+#: then the controller's own (the flatness law's u1 and u1').
 LAW_STATES = {"labc": 6, "cascade": 6, "sigma": 6, "flatness": 8}
+#: The compiled planar machines (``labc.compiled.machines``), by plant kind.
+MACHINES = ("ppr", "hovercraft")
+
+
+def compiled_plant(plant) -> str | None:
+    """The compiled plant kind of a plant (``"chained"``, ``"ppr"``, ``"hovercraft"``), None if none.
+
+    For their own classes only: a subclass may change the dynamics or the map.
+    """
+    from labc.plants.chained_form import ChainedForm
+    from labc.plants.hovercraft import Hovercraft
+    from labc.plants.ppr import PPRManipulator
+
+    return {ChainedForm: "chained", PPRManipulator: "ppr", Hovercraft: "hovercraft"}.get(type(plant))
+
+
+def _plant_fields(plant, K) -> list[float]:
+    """A plant block of the header (``labc.compiled.kernels``): [kind code, lam, parameters...]."""
+    kind = compiled_plant(plant)
+    if kind == "ppr":
+        values = [K.PLANT_PPR, plant.lam, plant.m1, plant.m2, plant.m3, plant.l]
+    elif kind == "hovercraft":
+        values = [K.PLANT_HOVERCRAFT, plant.lam, plant.m, plant.J, plant.d]
+    else:
+        values = [K.PLANT_CHAINED]
+    return values + [0.0] * (K.PLANT_FIELDS - len(values))
 
 
 def compiled_law(controller) -> str | None:
@@ -82,13 +110,28 @@ def check_compilable(loop: ClosedLoop, method: str = "DOP853", batch: bool = Fal
     batch : bool
         For the compiled batch engine (one epsilon per member allowed; the LABC law only).
     """
-    from labc.plants.chained_form import ChainedForm
-
     if method != "DOP853":
         raise NotCompilable(f"the compiled engine integrates with DOP853, not {method}")
     c = loop.controller
-    if type(loop.plant) is not ChainedForm:
-        raise NotCompilable(f"plant {loop.plant.kind or type(loop.plant).__name__!r} has no compiled kernel")
+    kind = compiled_plant(loop.plant)
+    if kind is None:
+        name = loop.plant.kind or type(loop.plant).__name__
+        if loop.plant.kind in ("chained", *MACHINES):  # a subclass of a compiled plant: it may change anything
+            raise NotCompilable(f"plant {name!r} of class {type(loop.plant).__name__} (a subclass) has no compiled "
+                                "kernel")
+        raise NotCompilable(f"plant {name!r} has no compiled kernel")
+    if kind == "chained":
+        if compiled_plant(loop.model) != "chained":
+            raise NotCompilable(f"the chained form with a model {type(loop.model).__name__!r} has no compiled kernel")
+        if loop.input_limits is not None:
+            raise NotCompilable("limits on the chained form's inputs given to the loop (not to the law) are not "
+                                "compiled")
+    else:
+        if compiled_plant(loop.model) not in MACHINES:
+            raise NotCompilable(f"plant {loop.plant.kind!r} with a model of type {type(loop.model).__name__!r} has "
+                                "no compiled kernel")
+        if batch:
+            raise NotCompilable(f"the compiled batch engine runs the chained form, not plant {loop.plant.kind!r}")
     law = compiled_law(c)
     if law is None:
         inner = getattr(c, "inner", None)
@@ -138,7 +181,9 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
     """The kernel parameters of a loop: (fparams, iparams), or :class:`NotCompilable`.
 
     fparams holds the law code, the fields the checks read, the law's parameters (LABC: the
-    gains, the rule, epsilon and the limits; the baselines: their gains or coefficients), the reference values
+    gains, the rule, epsilon and the limits; the baselines: their gains or coefficients), the
+    plant block (a machine's kind and parameters, true and model, its theta_max and force
+    limits), the reference values
     and the interpreter's stack, then the constants of the reference programs; iparams the
     programs of the references the law reads (which of them depend on time, their bounds,
     their instructions).
@@ -189,6 +234,11 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
     if law == "labc":
         fparams[:, K.F_EPS] = eps.reshape(-1)
     fparams[:, K.F_XI2_GIVEN] = 0.0 if loop.references.xi2 is None else 1.0
+    limits = np.full(2, np.inf) if loop.input_limits is None else loop.input_limits
+    fparams[:, K.F_INPUT_MAX1], fparams[:, K.F_INPUT_MAX2] = limits[0], limits[1]
+    fparams[:, K.F_THETA_MAX] = getattr(loop.plant, "theta_max", np.inf)
+    fparams[:, K.F_TRUE:K.F_TRUE + K.PLANT_FIELDS] = _plant_fields(loop.plant, K)
+    fparams[:, K.F_MODEL:K.F_MODEL + K.PLANT_FIELDS] = _plant_fields(loop.model, K)
     fparams[:, K.F_HEADER:] = programs.consts
     fparams[:, K.F_REFS_TIME] = np.nan  # no time yet: the first evaluation runs the programs
     constant = [p for p in range(law_programs) if p not in varying]
@@ -199,7 +249,8 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
 
 
 #: The state each compiled law divides by, where its zeros are not predicted: the engine scans
-#: it on every step's dense output (as the python engine scans the denominator signal).
+#: it on every step's dense output (as the python engine scans the denominator signal). On a
+#: machine the kernel's scanned function maps the state to that chained coordinate first.
 SCANNED_STATE = {"sigma": 0}
 
 
@@ -225,7 +276,7 @@ def run_compiled(
 
     from labc.compiled import dop853
     from labc.compiled import kernels as K
-    from labc.compiled.loops import law_kernels
+    from labc.compiled.loops import law_kernels, scanned_kernel
     from labc.simulate.stops import SCAN_POINTS
 
     t0, t1 = float(t_span[0]), float(t_span[1])
@@ -243,7 +294,9 @@ def run_compiled(
         if law not in SCANNED_STATE:
             raise NotCompilable(f"the zeros of {rules.info.denominator} are not predicted for this loop")
         scan = SCANNED_STATE[law]
-    rhs, check = law_kernels(law)
+    plant = "chained" if compiled_plant(loop.plant) == "chained" else "machine"
+    rhs, check = law_kernels(law, plant)
+    scanned = scanned_kernel(law, plant)
     simulator = {"kind": "continuous", "engine": "compiled", "method": "DOP853", "rtol": options.rtol,
                  "atol": options.atol, "max_step": options.max_step, "numba": numba.__version__}
     y_out = np.empty((len(grid), n))
@@ -285,17 +338,42 @@ def run_compiled(
         dop853.dense_eval(work, t_old, t - t_old, s, scratch)
         return scratch.copy()
 
+    def rows_until(j: int) -> int:
+        """The number of output rows when the run ends in the last step before row ``j``: the rows the
+        kernel held back (at a stop time it passed) from the step's dense output, later ones dropped."""
+        for k in range(i_out, j):
+            dop853.dense_eval(work, t_old, t - t_old, grid[k], y_out[k])
+        return j
+
     try:
         while True:
             status, t, t_old, h, i_out, _, _, fev, code = dop853.advance(
                 rhs, check, fp, ip, t, y, f, h, t1, options.rtol, options.atol,
-                max_step, STEPS_PER_CALL, grid, i_out, y_out, stop_times, i_stop, work, scan, SCAN_POINTS)
+                max_step, STEPS_PER_CALL, grid, i_out, y_out, stop_times, i_stop, work, scan, SCAN_POINTS,
+                scanned)
             n_fev += fev
             if status == -1:
                 y_old = dense(t_old) if t_old < t else y.copy()
                 stop_row(t, y)
                 return record(rules.failed(t, y.copy(), t_old if t_old < t else None, y_old,
                                            "Required step size is less than spacing between numbers.", "DOP853"))
+            if code == K.LEFT_REGION and status in (2, 3, 4):
+                # The machine left its map's region in this step: the python engine's order of decisions
+                # (run_continuous): the border on the step's dense output, the zeros before it, the stop.
+                t_border = rules.border_crossed(t_old, t, y, dense)
+                if t_border is not None:
+                    y_old = dense(t_old)
+                    for z in rules.passed(t_old, t_border, dense):
+                        stop = rules.judge_passed(z, dense, t_old, y_old)
+                        if stop is not None:
+                            i_out = rows_until(int(np.searchsorted(grid, z.time, side="left")))
+                            stop_row(t_old, y_old)
+                            return record(stop)
+                    i_out = rows_until(int(np.searchsorted(grid, t_border, side="right")))
+                    y_border = dense(t_border)
+                    stop_row(t_border, y_border)
+                    return record(region_stop(loop, t_border, y_border, detected_at=t,
+                                              zero=rules.zero_ahead(t_border, t1)))
             if status == 3:  # the step went over a predicted zero of the denominator
                 z = zeros[i_stop]
                 i_stop += 1

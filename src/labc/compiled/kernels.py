@@ -6,7 +6,11 @@ data (its reference programs and parameters), so a new scenario compiles nothing
 The laws inside these kernels are the python engines' own functions, compiled: LABC's
 :func:`labc.controllers.labc_core.labc_core`, and the baselines' :func:`~labc.controllers.cascade.cascade_core`,
 :func:`~labc.controllers.sigma.sigma_core` and :func:`~labc.controllers.flatness.flatness_core`;
-the python engines call the same functions on NumPy arrays.
+the python engines call the same functions on NumPy arrays. Each law is written here on the
+chained state as scalars (``labc_law``, ``cascade_law``, ``sigma_law``, ``flatness_law``), so
+that the kernels of the chained form (:mod:`labc.compiled.loops`) and of the planar machines
+(:mod:`labc.compiled.machines`, which map the machine's state to chained coordinates first)
+call the same function.
 """
 
 from __future__ import annotations
@@ -127,15 +131,17 @@ def eval_programs(ops, bounds, consts, t, out, stack):
         out[p] = run_program(ops, consts, bounds[p], bounds[p + 1], t, stack, 0)
 
 
-# -- the parameters of a law on the chained form ----------------------------------------------
-# fparams: a header (the fields every law's kernels read, then the law's own parameters), the
-# reference values (constant programs are filled in once; the time-varying ones are rewritten
+# -- the parameters of a law and its plant ----------------------------------------------------
+# fparams: a header (the fields every law's kernels read, the law's own parameters, then the
+# plant block: the machine's kind, parameters and input limits), the reference values (constant programs are filled in once; the time-varying ones are rewritten
 # at every evaluation), the interpreter's stack (no allocation per evaluation), then the
 # constants of the programs. Which law a header belongs to is its F_LAW code; the engine
 # builds it for the law of the loop (``labc.compiled.engine.compiled_parameters``).
 (F_LAW, F_GUARD, F_BOUND, F_REFS_TIME, F_XI2_GIVEN) = range(5)
-#: Where the law's own parameters start (at most F_SCRATCH - F_PARAMS of them).
+#: Where the law's own parameters start (at most F_PLANT_BLOCK - F_PARAMS of them).
 F_PARAMS = 5
+#: Where the plant block starts (below).
+F_PLANT_BLOCK = 16
 LAW_LABC, LAW_CASCADE, LAW_SIGMA, LAW_FLATNESS = range(4)
 #: The law code of each compiled controller.
 LAW_CODES = {"labc": LAW_LABC, "cascade": LAW_CASCADE, "sigma": LAW_SIGMA, "flatness": LAW_FLATNESS}
@@ -147,7 +153,24 @@ LAW_CODES = {"labc": LAW_LABC, "cascade": LAW_CASCADE, "sigma": LAW_SIGMA, "flat
 (F_SIGMA_LAM, F_SIGMA_GAM, F_SIGMA_G0, F_SIGMA_G1, F_SIGMA_G2, F_SIGMA_G3) = range(F_PARAMS, F_PARAMS + 6)
 # flatness: a0..a3, b0..b3.
 (F_FLAT_A0, F_FLAT_A1, F_FLAT_A2, F_FLAT_A3, F_FLAT_B0, F_FLAT_B1, F_FLAT_B2, F_FLAT_B3) = range(F_PARAMS, F_PARAMS + 8)
-F_SCRATCH = 16
+#: The plant block (read by the machines' kernels, :mod:`labc.compiled.machines`; zeros for the
+#: chained form): the limits on the machine's two inputs (inf: none), the true machine's
+#: theta_max, then two blocks of PLANT_FIELDS, the true machine's (integrated) and the
+#: controller's model of it (its maps); each block: [kind code, lam, parameters...] (PPR: m1,
+#: m2, m3, l; hovercraft: m, J, d).
+(F_INPUT_MAX1, F_INPUT_MAX2, F_THETA_MAX) = range(F_PLANT_BLOCK, F_PLANT_BLOCK + 3)
+PLANT_FIELDS = 6
+F_TRUE = F_PLANT_BLOCK + 3
+F_MODEL = F_TRUE + PLANT_FIELDS
+#: Offsets in a plant block.
+(B_KIND, B_LAM, B_P0, B_P1, B_P2, B_P3) = range(PLANT_FIELDS)
+PLANT_CHAINED, PLANT_PPR, PLANT_HOVERCRAFT = range(3)
+#: The plant code of each compiled plant kind.
+PLANT_CODES = {"chained": PLANT_CHAINED, "ppr": PLANT_PPR, "hovercraft": PLANT_HOVERCRAFT}
+F_SCRATCH = F_MODEL + PLANT_FIELDS
+#: The code a machine's check returns when the machine left the region of its map (the chained
+#: form's checks return 1, a runaway, and 2, the ratio past its threshold, as the machines' do).
+LEFT_REGION = 3
 #: At most this many programs (LABC's 13: xi1_ref and derivatives 1..4, xi3_ref and 1..4, xi2_ref and 1..2).
 N_PROGRAMS = 13
 #: The reference programs each law reads, in this order (the k-th derivative of each name).
@@ -192,21 +215,28 @@ def refresh_references(t, fp, ip):
 
 # -- the LABC law on the chained form ---------------------------------------------------------
 @_inline
-def labc_chained_signals(t, y, fp, ip):
-    """The LABC law at (t, y): (D, N, xi2_ez, u1, u2), the references evaluated from their programs.
+def labc_law(t, x0, x1, x2, x3, x4, x5, fp, ip):
+    """The LABC law at time ``t`` and chained state ``(x0, ..., x5)``: (D, N, xi2_ez, u1, u2).
 
-    xi2_ref's values stay zero unless the planned rule uses them.
+    The references are evaluated from their programs; xi2_ref's values stay zero unless the
+    planned rule uses them.
     """
     refresh_references(t, fp, ip)
     r = F_SCRATCH
-    D, N, z, zd, zdd, u1 = labc_core_jit(y[0], y[1], y[2], y[3], y[4], y[5],
+    D, N, z, zd, zdd, u1 = labc_core_jit(x0, x1, x2, x3, x4, x5,
                                          fp[r], fp[r + 1], fp[r + 2], fp[r + 3], fp[r + 4],
                                          fp[r + 5], fp[r + 6], fp[r + 7], fp[r + 8], fp[r + 9],
                                          fp[r + 10], fp[r + 11], fp[r + 12],
                                          fp[F_K10], fp[F_K11], fp[F_K30], fp[F_K31],
                                          fp[F_REGULARISED] > 0.5, fp[F_EPS], fp[F_U1_MAX])
-    u2 = second_input_jit(y[1], y[4], z, zd, zdd, fp[F_K20], fp[F_K21], fp[F_U2_MAX])
+    u2 = second_input_jit(x1, x4, z, zd, zdd, fp[F_K20], fp[F_K21], fp[F_U2_MAX])
     return D, N, z, u1, u2
+
+
+@_inline
+def labc_chained_signals(t, y, fp, ip):
+    """The LABC law at (t, y), ``y`` the chained state: (D, N, xi2_ez, u1, u2) (:func:`labc_law`)."""
+    return labc_law(t, y[0], y[1], y[2], y[3], y[4], y[5], fp, ip)
 
 
 @_inline
@@ -218,43 +248,61 @@ def _labc_chained(t, y, fp, ip):
 
 # -- the baselines on the chained form (continuous runs) ----------------------------------------
 @_inline
-def cascade_chained(t, y, fp, ip):
-    """The cascade law (:func:`labc.controllers.cascade.cascade_core`) at (t, y): (u1, u2).
+def cascade_law(t, x0, x1, x2, x3, x4, x5, fp, ip):
+    """The cascade law (:func:`labc.controllers.cascade.cascade_core`) at chained state ``(x0, ..., x5)``: (u1, u2).
 
     The programs, in :data:`CASCADE_REFERENCE_ORDERS`: xi1_ref 0..2, xi3_ref 0..1, xi2_ref 0..2.
     """
     refresh_references(t, fp, ip)
     r = F_SCRATCH
-    return cascade_core_jit(y[0], y[1], y[2], y[3], y[4], y[5],
+    return cascade_core_jit(x0, x1, x2, x3, x4, x5,
                             fp[r], fp[r + 1], fp[r + 2], fp[r + 3], fp[r + 4], fp[r + 5], fp[r + 6], fp[r + 7],
                             fp[F_CASCADE_K10], fp[F_CASCADE_K11],
                             fp[F_CASCADE_Q0], fp[F_CASCADE_Q1], fp[F_CASCADE_Q2], fp[F_CASCADE_Q3])
 
 
 @_inline
-def sigma_chained(t, y, fp, ip):
-    """The sigma-process law (:func:`labc.controllers.sigma.sigma_core`) at (t, y): (u1, u2).
+def cascade_chained(t, y, fp, ip):
+    """The cascade law at (t, y), ``y`` the chained state: (u1, u2)."""
+    return cascade_law(t, y[0], y[1], y[2], y[3], y[4], y[5], fp, ip)
 
-    Its denominator and numerator are the states xi1 = y[0] and xi3 = y[2].
+
+@_inline
+def sigma_law(t, x0, x1, x2, x3, x4, x5, fp, ip):
+    """The sigma-process law (:func:`labc.controllers.sigma.sigma_core`) at chained state ``(x0, ..., x5)``: (u1, u2).
+
+    Its denominator and numerator are the states xi1 = x0 and xi3 = x2.
     """
-    u1, u2, z, zd = sigma_core_jit(y[0], y[1], y[2], y[3], y[4], y[5],
+    u1, u2, z, zd = sigma_core_jit(x0, x1, x2, x3, x4, x5,
                                    fp[F_SIGMA_LAM], fp[F_SIGMA_GAM],
                                    fp[F_SIGMA_G0], fp[F_SIGMA_G1], fp[F_SIGMA_G2], fp[F_SIGMA_G3])
     return u1, u2
 
 
 @_inline
-def flatness_chained(t, y, fp, ip):
-    """The flatness law (:func:`labc.controllers.flatness.flatness_core`) at (t, y): (u1, u2, N, w).
+def sigma_chained(t, y, fp, ip):
+    """The sigma-process law at (t, y), ``y`` the chained state: (u1, u2)."""
+    return sigma_law(t, y[0], y[1], y[2], y[3], y[4], y[5], fp, ip)
 
-    ``y`` is the loop state: the chained state, then the controller's u1 and u1' (y[6], y[7]);
-    its denominator is u1 = y[6]. The programs, in :data:`FLATNESS_REFERENCE_ORDERS`: xi1_ref
+
+@_inline
+def flatness_law(t, x0, x1, x2, x3, x4, x5, x6, x7, fp, ip):
+    """The flatness law (:func:`labc.controllers.flatness.flatness_core`): (u1, u2, N, w).
+
+    ``(x0, ..., x5)`` is the chained state, ``x6, x7`` the controller's u1 and u1'; its
+    denominator is u1 = x6. The programs, in :data:`FLATNESS_REFERENCE_ORDERS`: xi1_ref
     0..4, xi3_ref 0..4.
     """
     refresh_references(t, fp, ip)
     r = F_SCRATCH
-    return flatness_core_jit(y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7],
+    return flatness_core_jit(x0, x1, x2, x3, x4, x5, x6, x7,
                              fp[r], fp[r + 1], fp[r + 2], fp[r + 3], fp[r + 4],
                              fp[r + 5], fp[r + 6], fp[r + 7], fp[r + 8], fp[r + 9],
                              fp[F_FLAT_A0], fp[F_FLAT_A1], fp[F_FLAT_A2], fp[F_FLAT_A3],
                              fp[F_FLAT_B0], fp[F_FLAT_B1], fp[F_FLAT_B2], fp[F_FLAT_B3])
+
+
+@_inline
+def flatness_chained(t, y, fp, ip):
+    """The flatness law at (t, y): ``y`` the loop state, the chained state then u1 and u1' (y[6], y[7])."""
+    return flatness_law(t, y[0], y[1], y[2], y[3], y[4], y[5], y[6], y[7], fp, ip)

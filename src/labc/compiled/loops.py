@@ -8,7 +8,9 @@ or past the divergence bound, 2 when the controller's ratio passed its threshold
 conditions :class:`labc.simulate.stops.StopRules` acts on), 0 otherwise.
 
 The state is the loop's (:attr:`labc.simulate.loop.ClosedLoop.n_states` values): the chained
-form's six, then a dynamic controller's own (the flatness law's u1 and u1').
+form's six, then a dynamic controller's own (the flatness law's u1 and u1'). The kernels of the
+planar machines, which integrate the machine's own state, are in :mod:`labc.compiled.machines`
+(:func:`law_kernels` with ``plant="machine"``).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Any
 
 import numba
 
-from labc.compiled.dop853 import CHECK_SIGNATURE, RHS_SIGNATURE
+from labc.compiled.dop853 import CHECK_SIGNATURE, RHS_SIGNATURE, SCAN_SIGNATURE
 from labc.compiled.kernels import F_BOUND, F_GUARD, _labc_chained, cascade_chained, flatness_chained, sigma_chained
 
 _options = dict(cache=True, error_model="numpy")
@@ -127,13 +129,37 @@ _LAWS = {"labc": (_labc_chained_rhs, _labc_chained_check),
 
 
 @functools.cache
-def law_kernels(law: str) -> tuple[Any, Any]:
+def law_kernels(law: str, plant: str = "chained") -> tuple[Any, Any]:
     """The (rhs, check) pair of a law (``"labc"``, ``"cascade"``, ``"sigma"``, ``"flatness"``) for DOP853.
 
-    Compiled (or loaded from the disk cache) when first asked for.
+    ``plant``: ``"chained"`` (the chained form itself) or ``"machine"`` (a planar machine through
+    its map, :mod:`labc.compiled.machines`). Compiled (or loaded from the disk cache) when
+    first asked for.
     """
-    rhs, check = _LAWS[law]
+    if plant == "machine":
+        from labc.compiled.machines import LAWS as machine_laws
+
+        rhs, check = machine_laws[law]
+    else:
+        rhs, check = _LAWS[law]
     return numba.njit(RHS_SIGNATURE, **_options)(rhs), numba.njit(CHECK_SIGNATURE, **_options)(check)
+
+
+@functools.cache
+def scanned_kernel(law: str, plant: str = "chained") -> Any:
+    """The value the step scan of a law looks at (``labc.compiled.dop853.advance``'s ``scanned``).
+
+    The chained form's denominators are states (:func:`labc.compiled.dop853.component`); on a
+    machine the sigma law's xi1 comes through the model's map.
+    """
+    from labc.compiled import dop853
+
+    if plant == "machine":
+        from labc.compiled.machines import SCANNED
+
+        if law in SCANNED:
+            return numba.njit(SCAN_SIGNATURE, **_options)(SCANNED[law])
+    return dop853.component
 
 
 def __getattr__(name: str) -> Any:
