@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/bench_engines.py [--repeats 7] [--plot docs/images/performance-tolerance.png]
       python benchmarks/bench_engines.py --quick          # under a minute once Numba's cache is warm
+      python benchmarks/bench_engines.py --machines       # the machines only, with their first compile
 
 Prints medians of CPU time (after one warm-up run each; the engines take turns within every
 repeat, so that the load of other processes falls on all of them alike) and their ratios for:
@@ -18,8 +19,9 @@ engine, cross-checked against ``solve_ivp`` at the same tolerance); the work-pre
 (``--plot PATH``); the cost of one evaluation of the LABC law (compiled, and NumPy per
 element on a batch); the NumPy RK4 batch engine on 1000 initial states of
 ``study-positioning`` per variant, and ``run_study``; the compile time of a fresh process
-(cold and warm cache); and the peak memory of this process. ``--json PATH`` writes every
-figure as JSON.
+(cold and warm cache); the shipped machine scenarios ppr-path and hovercraft-park on the
+python and compiled engines, and their first compile (``--machines``: only these); and the
+peak memory of this process. ``--json PATH`` writes every figure as JSON.
 """
 
 from __future__ import annotations
@@ -261,6 +263,79 @@ def compile_times() -> tuple[float, float]:
     return runs[0], runs[1]
 
 
+# --- the machines ----------------------------------------------------------------------------
+
+#: The shipped machine scenarios timed side by side (their own tolerances, rtol 1e-10).
+MACHINE_SCENARIOS = ("ppr-path", "hovercraft-park")
+MACHINE_REPEATS = 5
+
+
+def machine_figures(repeats: int = MACHINE_REPEATS, scenarios: Sequence[str] = MACHINE_SCENARIOS) -> list[dict]:
+    """CPU time of ``labc.simulate`` on each machine scenario, python engine against compiled.
+
+    Median of ``repeats`` after one warm-up each, the engines taking turns; with the largest
+    difference between the two runs' states (physical and chained) relative to their scale.
+    """
+    rows = []
+    for name in scenarios:
+        sc = labc.load_scenario(name)
+        names = (*sc.build_plant().state_names, *STATES)
+        medians, outputs = cpu_medians({"python": lambda: labc.simulate(sc, engine="python"),
+                                        "compiled": lambda: labc.simulate(sc)}, repeats)
+        py, comp = outputs["python"], outputs["compiled"]
+        if comp.metadata["simulator"]["engine"] != "compiled":
+            raise RuntimeError(f"{name}: ran on {comp.metadata['simulator']['engine']}: {comp.notes}")
+        difference = max(float(np.max(np.abs(py[n] - comp[n])) / max(np.max(np.abs(py[n])), 1e-300)) for n in names)
+        rows.append({"scenario": name, "duration": sc.duration, "rtol": sc.simulation.rtol, "status": str(py.status),
+                     "rows": len(py.t), "python_s": medians["python"], "compiled_s": medians["compiled"],
+                     "speedup": medians["python"] / medians["compiled"], "relative_difference": difference})
+    return rows
+
+
+def machine_compile_times() -> dict[str, float]:
+    """Seconds of first machine runs in fresh processes sharing an empty Numba cache.
+
+    ``cold``: ``labc.simulate(ppr-path)`` first thing (DOP853, the reference programs and the
+    LABC machine kernels compiled); ``machine_kernels``: ppr-path after a run of paper-tracking
+    in the same process (only the machine kernels compiled); ``warm``: ppr-path in a new process
+    from the cache the others wrote.
+    """
+    code = ("import sys, time, labc; first = sys.argv[1]; "
+            "t = time.perf_counter(); labc.simulate(labc.load_scenario(first)); a = time.perf_counter() - t; "
+            "t = time.perf_counter(); labc.simulate(labc.load_scenario('ppr-path')); "
+            "print(a, time.perf_counter() - t)")
+    out = {}
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+
+        def run(first: str) -> tuple[float, float]:
+            text = subprocess.run([sys.executable, "-c", code, first], env=env, capture_output=True, text=True,
+                                  check=True).stdout.split()
+            return float(text[-2]), float(text[-1])
+
+        out["cold"] = run("ppr-path")[0]
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        out["machine_kernels"] = run("paper-tracking")[1]
+        out["warm"] = run("ppr-path")[0]
+    return out
+
+
+def print_machines(rows: list[dict], compile_s: dict[str, float] | None) -> None:
+    """The machine table: python engine and compiled engine side by side."""
+    print(f"\nmachines: labc.simulate, CPU ms, median of {MACHINE_REPEATS} after warm-up (the scenario's own "
+          "tolerances)")
+    print(f"{'scenario':18s} {'s':>5s} {'rtol':>6s} {'status':>10s} {'python ms':>10s} {'compiled ms':>12s} "
+          f"{'x python':>9s} {'max rel. diff':>14s}")
+    for r in rows:
+        print(f"{r['scenario']:18s} {r['duration']:5g} {r['rtol']:6g} {r['status']:>10s} {r['python_s'] * 1e3:10.1f} "
+              f"{r['compiled_s'] * 1e3:12.2f} {r['speedup']:9.0f} {r['relative_difference']:14.1e}")
+    if compile_s is not None:
+        print(f"first compiled machine run of a fresh process: {compile_s['cold']:.1f} s with an empty cache, "
+              f"{compile_s['machine_kernels']:.1f} s for the machine kernels alone (the others compiled), "
+              f"{compile_s['warm']:.2f} s from the disk cache")
+
+
 # --- the batch engine and the study -----------------------------------------------------------
 
 def supported_engines(func: Callable[..., Any], default: Sequence[str] = ("python", "compiled")) -> tuple[str, ...]:
@@ -447,7 +522,22 @@ def main(argv: Sequence[str] | None = None) -> None:
                         "(default 3, --quick 1); run_study is timed once")
     parser.add_argument("--plot", type=Path, default=None, help="write the tolerance figure (PNG) here")
     parser.add_argument("--json", type=Path, default=None, help="write every figure here as JSON")
+    parser.add_argument("--machines", action="store_true", help="only the machine runs (ppr-path, hovercraft-park: "
+                        "python engine against compiled) and, unless --quick, their first compile")
     args = parser.parse_args(argv)
+    if args.machines:
+        info = machine()
+        print(f"{info['cpu']}, {info['cores']} cores; Python {info['python']}, NumPy {info['numpy']}, "
+              f"SciPy {info['scipy']}, Numba {info['numba']}; load average {info['load_average'][0]:.2f}")
+        rows = machine_figures()
+        compile_m = None if args.quick else machine_compile_times()
+        print_machines(rows, compile_m)
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps({"machine": info, "machines": rows, "machine_compile_s": compile_m},
+                                            indent=1))
+            print(f"wrote {args.json}")
+        return
     repeats = args.repeats or (2 if args.quick else 7)
     samples = args.samples or (100 if args.quick else 1000)
     batch_repeats = args.batch_repeats or (1 if args.quick else 3)
@@ -505,6 +595,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"{'python engine / compiled engine':60s}" + "".join(
         f"{f'x{cpu[r][PYTHON] / cpu[r][COMPILED]:.0f}':>22s}" for r in tolerances))
 
+    machine_rows = machine_figures(MACHINE_REPEATS if not args.quick else 2)
+    print_machines(machine_rows, None)
+
     per_compiled, per_numpy = law_cost(args.quick)
     print(f"\nLABC law, one evaluation (u1, u2, D, N, xi2_ez and its derivatives): compiled {per_compiled:.0f} ns, "
           f"NumPy on a batch of 100 000 {per_numpy:.0f} ns per state")
@@ -541,9 +634,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     compile_s = None
     if not args.quick:
         cold, warm = compile_times()
-        compile_s = {"cold": cold, "warm": warm}
+        compile_s = {"cold": cold, "warm": warm, "machine": machine_compile_times()}
         print(f"\nfirst compiled run of a fresh process: {cold:.2f} s with an empty cache (compiling), {warm:.2f} s "
               "from the disk cache")
+        m = compile_s["machine"]
+        print(f"first compiled machine run (ppr-path) of a fresh process: {m['cold']:.1f} s with an empty cache, "
+              f"{m['machine_kernels']:.1f} s for the machine kernels alone, {m['warm']:.2f} s from the disk cache")
     peak = peak_memory_mb()
     print(f"peak memory of this process: {memory_single:.0f} MB after the single runs, {peak:.0f} MB after the "
           f"batches; load average at the end {os.getloadavg()[0]:.2f}; {time.perf_counter() - started:.0f} s in all")
@@ -559,6 +655,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                 "tolerances": [{"rtol": r, "atol": r * ATOL_RATIO, "cpu_s": cpu[r], "error": error[r]}
                                for r in tolerances],
                 "law_ns": {"compiled": per_compiled, "numpy_batch": per_numpy}, "batch": batch,
+                "machines": machine_rows,
                 "compile_s": compile_s, "peak_memory_mb": {"single_runs": memory_single, "all": peak}}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(data, indent=1))

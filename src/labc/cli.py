@@ -64,8 +64,9 @@ def cli() -> None:
               help="Figure formats, comma separated (png, pdf, svg).")
 @click.option("--force", is_flag=True, help="Replace the files of another run in the output folder.")
 @click.option("--engine", type=click.Choice(["auto", "python", "compiled"]), default="auto", show_default=True,
-              help="auto: the compiled engine (Numba kernels: LABC on the chained form, DOP853) where it can run "
-                   "the loop, else python (SciPy; the reason is in result.json). python: check a run with SciPy.")
+              help="auto: the compiled engine (Numba kernels: the chained form and the planar machines, DOP853) "
+                   "where it can run the loop, else python (SciPy; the reason is in result.json). python: check a "
+                   "run with SciPy.")
 def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, force: bool, engine: str,
         **overrides: Any) -> None:
     """Simulate SCENARIO (a TOML file, or a shipped name such as paper-tracking).

@@ -5,8 +5,8 @@ Engines (each takes a :class:`ClosedLoop`, an initial state and a time span):
 
 * :func:`run_continuous`: adaptive integration (SciPy's ``OdeSolver`` classes);
 * :func:`labc.compiled.engine.run_compiled`: the same continuous loop in Numba kernels (the
-  LABC, cascade, sigma and flatness laws on the chained form, DOP853), the default of :func:`simulate`
-  where it applies;
+  LABC, cascade, sigma and flatness laws on the chained form and the planar machines, DOP853),
+  the default of :func:`simulate` where it applies;
 * :func:`run_sampled`: a digital controller, input held between samples;
 * :func:`run_batch`: many initial states at once, fixed-step RK4, summaries only.
 """
@@ -84,7 +84,8 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
 
 #: Engines of :func:`simulate`: ``"auto"`` (the compiled engine where it can run the loop, else
 #: the python engine), ``"python"`` (SciPy's solvers, any plant and controller) and
-#: ``"compiled"`` (Numba kernels; the LABC, cascade, sigma and flatness laws on the chained form, DOP853).
+#: ``"compiled"`` (Numba kernels; the LABC, cascade, sigma and flatness laws on the chained form and the planar
+#: machines, DOP853).
 ENGINES = ("auto", "python", "compiled")
 
 def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, controller: Controller | None = None,
@@ -109,8 +110,8 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     engine : str
         ``"auto"`` (default): the compiled engine (Numba kernels: the same loop, statuses and
         zeros, the arithmetic of continuous runs compiled) wherever it can run the loop, the
-        python engine otherwise (a sampled run, another plant or controller, a method other
-        than DOP853). ``"python"``: SciPy's solvers, to check a run against.
+        python engine otherwise (a sampled run, a plant or controller without a kernel, a
+        method other than DOP853). ``"python"``: SciPy's solvers, to check a run against.
         ``"compiled"``: as ``"auto"``, with a note also when a sampled run falls back. The
         simulator metadata says which engine ran (``engine``), which was asked for
         (``engine_requested``) and why the python engine ran instead (``engine_fallback``);
