@@ -278,7 +278,8 @@ step = 0.02
     payload = json.loads((tmp_path / "st" / "study.json").read_text())
     assert payload["samples"] == 12 and payload["seed"] == 3
     rows = (tmp_path / "st" / "runs.csv").read_text().splitlines()
-    assert rows[0].startswith("# status as exit code: 0 completed, 1 failed, 3 singular, 4 diverged, 130") and len(rows) == 14
+    assert rows[0].startswith("# status as exit code: 0 completed, 1 failed, 3 singular, 4 diverged, 5 left_region, "
+                              "130") and len(rows) == 14
     for name in ("hist_peak_u2", "hist_settling_time", "hist_stop_time"):
         assert (tmp_path / "st" / "figures" / f"{name}.png").exists()
     # same seed, same sample

@@ -201,7 +201,7 @@ def test_sweep_nc_has_the_documented_layout(positioning_sweep, positioning_file)
             assert name in ds.data_vars and ds[name].dims == ("k10", "xi1_dot_0"), name
         assert ds.peak_abs_u2.dtype == np.float64 and ds.status_code.dtype == np.int16
         codes = dict(zip(ds.status_code.attrs["flag_meanings"].split(), ds.status_code.attrs["flag_values"]))
-        assert codes == {"completed": 0, "failed": 1, "singular": 3, "diverged": 4, "interrupted": 130}
+        assert codes == {"completed": 0, "failed": 1, "singular": 3, "diverged": 4, "left_region": 5, "interrupted": 130}
         for status, code in zip(ds.status.values.ravel(), ds.status_code.values.ravel()):
             assert codes[status] == code
         attrs = ds.attrs
