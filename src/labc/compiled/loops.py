@@ -165,7 +165,7 @@ def scanned_kernel(law: str, plant: str = "chained") -> Any:
 def __getattr__(name: str) -> Any:
     # The names of the first interface: LABC's pair.
     if name == "labc_chained_rhs":
-        return law_kernels("labc")[0]
+        return law_kernels("labc", "chained")[0]
     if name == "labc_chained_check":
-        return law_kernels("labc")[1]
+        return law_kernels("labc", "chained")[1]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
