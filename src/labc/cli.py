@@ -66,8 +66,9 @@ def cli() -> None:
               help="Figure formats, comma separated (png, pdf, svg).")
 @click.option("--force", is_flag=True, help="Replace the files of another run in the output folder.")
 @click.option("--engine", type=click.Choice(["auto", "python", "compiled"]), default="auto", show_default=True,
-              help="auto: the compiled engine (Numba kernels: LABC on the chained form, DOP853) where it can run "
-                   "the loop, else python (SciPy; the reason is in result.json). python: check a run with SciPy.")
+              help="auto: the compiled engine (Numba kernels: the chained form and the planar machines, DOP853) "
+                   "where it can run the loop, else python (SciPy; the reason is in result.json). python: check a "
+                   "run with SciPy.")
 @click.option("--animate", "animate_after", is_flag=True,
               help="Also write OUT/animation.gif (and .mp4 where ffmpeg is found) of the machine moving, as labc "
                    "animate does; a run of the chained form has no machine: a note, nothing drawn.")
