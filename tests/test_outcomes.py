@@ -95,10 +95,20 @@ def test_interrupted_run_exits_130_and_keeps_a_valid_result(tmp_path, write_toml
     path = write_toml(TRACKING_SIN_XI3.replace('xi3 = "sin(t)"', 'xi2 = "0.2*t"').replace("duration = 20.0",
                                                                                          "duration = 5000.0"))
     proc = subprocess.Popen([sys.executable, "-m", "labc", "run", str(path), "--out", "o", "--no-figures"],
-                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)  # imports and the first part of the run
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env={**os.environ, "LABC_PROGRESS": "1"})
+    # Interrupt once the integration runs: its progress bar (shown after a second of work) is on stderr. A
+    # fixed sleep could land in the imports or a kernel's first compile, whatever the machine's load.
+    os.set_blocking(proc.stderr.fileno(), False)
+    seen, deadline = b"", time.monotonic() + 240
+    while b"/5e+03 s" not in seen and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+        seen += proc.stderr.read() or b""
+    assert b"/5e+03 s" in seen, seen[-500:]
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
+    os.set_blocking(proc.stderr.fileno(), True)
+    out, rest = proc.communicate(timeout=120)
+    out, err = out.decode(), (seen + rest).decode()
     assert proc.returncode == 130, (out, err)
     assert "interrupted" in err and "Traceback" not in err
     back = labc.Result.read(tmp_path / "o")
