@@ -18,7 +18,7 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,14 +41,19 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def compare_csv(comparison: Comparison) -> str:
-    """compare.csv: the header :data:`COLUMNS`, one row per controller (empty cells where undefined)."""
+def table_csv(columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> str:
+    """CSV text: the header ``columns``, then one line per row (floats in full, empty cells where undefined)."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(comparison.columns)
-    for row in comparison.rows():
-        writer.writerow([_cell(row[c]) for c in comparison.columns])
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([_cell(row[c]) for c in columns])
     return buffer.getvalue()
+
+
+def compare_csv(comparison: Comparison) -> str:
+    """compare.csv: the header :data:`COLUMNS`, one row per controller (empty cells where undefined)."""
+    return table_csv(comparison.columns, comparison.rows())
 
 
 def compare_payload(comparison: Comparison) -> dict[str, Any]:

@@ -10,8 +10,6 @@ Layout of the output folder::
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from labc.analysis.robustness import ALL, FAMILIES, NOMINAL, RobustnessResult, RobustnessRun
-from labc.report.compare_report import _cell, markdown_cell
+from labc.report.compare_report import markdown_cell, table_csv
 
 #: Headings of the families.
 TITLES: dict[str, str] = {"model_error": "Model error", "noise": "Measurement noise", "force_limit": "Force limits"}
@@ -47,12 +45,7 @@ def level_text(run: RobustnessRun) -> str:
 
 def robustness_csv(result: RobustnessResult) -> str:
     """robustness.csv: the header ``result.columns``, one row per run (empty cells where undefined)."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(result.columns)
-    for row in result.rows():
-        writer.writerow([_cell(row[c]) for c in result.columns])
-    return buffer.getvalue()
+    return table_csv(result.columns, result.rows())
 
 
 def robustness_payload(result: RobustnessResult) -> dict[str, Any]:
