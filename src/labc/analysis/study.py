@@ -23,12 +23,16 @@ from labc.outcome import Status
 from labc.references import References
 from labc.plants import ChainedForm
 from labc.scenario import Scenario
-from labc.simulate.batch import BatchOptions, BatchRecord, run_batch
+from labc import limits
+from labc.simulate.batch import DEFAULT_BATCH_STEP, BatchOptions, BatchRecord, choose_step, run_batch
 from labc.simulate.loop import ClosedLoop
 
 VARIANTS = ("paper", "damped", "planned")
 #: Completed members of each variant run again with half the step: the accuracy stated in the report.
 ACCURACY_MEMBERS = 16
+#: Relative accuracy of the final states that ``study.step = "auto"`` (the default) chooses each variant's step
+#: for (:func:`labc.simulate.batch.choose_step`).
+DEFAULT_ACCURACY = 1e-6
 
 
 
@@ -43,8 +47,9 @@ class StudySettings:
     variants: tuple[str, ...] = VARIANTS
     damped_epsilon: float = 1e-3
     plan_horizon: float | None = None
-    step: float = 0.01
+    step: float | None = None
     tolerance: float = 1e-3
+    accuracy: float = DEFAULT_ACCURACY
 
 
 def study_settings(scenario: Scenario) -> StudySettings:
@@ -74,8 +79,14 @@ def study_settings(scenario: Scenario) -> StudySettings:
         raise ScenarioError(f"{src}: study.variants: {variants!r}; use a list from {list(VARIANTS)}")
     if "planned" in variants and scenario.task != "positioning":
         raise ScenarioError(f"{src}: study.variants: 'planned' needs task = 'positioning'; remove it")
-    numbers = {}
-    for key, default in (("damped_epsilon", 1e-3), ("step", 0.01), ("tolerance", 1e-3)):
+    numbers: dict[str, Any] = {}
+    step = table.get("step", "auto")
+    if step != "auto":
+        if isinstance(step, bool) or not isinstance(step, (int, float)) or not step > 0:
+            raise ScenarioError(f"{src}: study.step: {step!r}; write a number > 0 (the RK4 step, s) or \"auto\" "
+                                "(chosen per variant, the default)")
+        numbers["step"] = float(step)
+    for key, default in (("damped_epsilon", 1e-3), ("tolerance", 1e-3), ("accuracy", DEFAULT_ACCURACY)):
         value = table.get(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
             raise ScenarioError(f"{src}: study.{key}: {value!r} must be a number > 0; write e.g. {default}")
@@ -126,11 +137,17 @@ class StudyResult:
     seed: int
     states: np.ndarray
     records: dict[str, BatchRecord]
+    stopped_choosing: bool = False
 
     @property
     def interrupted(self) -> bool:
         """True when Ctrl-C stopped the study (some variants may be missing or partial)."""
-        return any(np.any(r.status == Status.INTERRUPTED.value) for r in self.records.values())
+        return self.stopped_choosing or any(np.any(r.status == Status.INTERRUPTED.value)
+                                            for r in self.records.values())
+
+    def step(self, variant: str) -> float:
+        """The RK4 step the variant ran with (the scenario's, or the one chosen for it)."""
+        return float(self.records[variant].simulator["step"])
 
     def table(self) -> list[dict[str, Any]]:
         """One row per variant: fractions of each outcome, percentiles of the metrics over the converged runs."""
@@ -165,7 +182,7 @@ class StudyResult:
 def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
     """The batch engine's settings of a study: its step and tolerance, the scenario's verdict tolerances."""
     sim = scenario.simulation
-    return BatchOptions(step=settings.step, tolerance=settings.tolerance, divergence_bound=sim.divergence_bound,
+    return BatchOptions(step=settings.step or DEFAULT_BATCH_STEP, tolerance=settings.tolerance, divergence_bound=sim.divergence_bound,
                         rtol=sim.rtol, atol=sim.atol, accuracy_members=ACCURACY_MEMBERS)
 
 
@@ -198,17 +215,29 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     settings = study_settings(scenario)
     states = sample_initial_states(settings, samples, seed)
     records: dict[str, BatchRecord] = {}
-    n_steps = int(np.ceil(scenario.duration / settings.step - 1e-9))
-    options = batch_options(scenario, settings)
+    span = (0.0, scenario.duration)
+    stopped_choosing = False
     for i, variant in enumerate(settings.variants):
         loop = variant_loop(scenario, settings, variant, states)
-        callback = progress(variant, i, n_steps) if progress is not None else None
         x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
-        records[variant] = run_batch(loop, x0, (0.0, scenario.duration), options, progress=callback, engine=engine)
+        options = batch_options(scenario, settings)
+        choice = None
+        if settings.step is None:  # "auto": the coarsest step whose results survive halving it
+            choice = choose_step(loop, x0, span, options, settings.accuracy, engine=engine,
+                                 max_steps=limits.MAX_STUDY_STEPS)
+            if choice["interrupted"]:
+                stopped_choosing = True
+                break  # Ctrl-C: the variants done so far are kept, the others are not started
+            options = dataclasses.replace(options, step=choice["step"])
+        n_steps = int(np.ceil(scenario.duration / options.step - 1e-9))
+        callback = progress(variant, i, n_steps) if progress is not None else None
+        records[variant] = run_batch(loop, x0, span, options, progress=callback, engine=engine)
+        if choice is not None:
+            records[variant].simulator["step_choice"] = choice
         if np.any(records[variant].status == Status.INTERRUPTED.value):
             break  # Ctrl-C: the variants done so far are kept, the others are not started
     return StudyResult(scenario=scenario, settings=settings, samples=samples, seed=seed, states=states,
-                       records=records)
+                       records=records, stopped_choosing=stopped_choosing)
 
 
 def settings_dict(settings: StudySettings) -> dict[str, Any]:

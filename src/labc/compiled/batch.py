@@ -177,10 +177,11 @@ def kernels_cached() -> bool:
 
 
 def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, float], options=None,
-                       progress: Callable[[int], None] | None = None):
+                       progress: Callable[[int], None] | None = None, predicted: list | None = None):
     """Integrate B closed loops with the compiled RK4 kernel and summarise each.
 
-    Same arguments and result as :func:`labc.simulate.batch.run_batch`.
+    Same arguments and result as :func:`labc.simulate.batch.run_batch`; ``predicted``, the members'
+    zeros of the denominator when already known (as ``labc.simulate.batch._run_batch`` takes them).
 
     Raises
     ------
@@ -205,7 +206,8 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     t0, t1 = float(t_span[0]), float(t_span[1])
     n_steps = max(1, int(np.ceil((t1 - t0) / options.step - 1e-9)))
     h = (t1 - t0) / n_steps
-    predicted = PB._member_zeros(loop, x, t0, t1)
+    if predicted is None:
+        predicted = PB._member_zeros(loop, x, t0, t1)
     if predicted is None:
         raise NotCompilable("the zeros of the denominator are not predicted for this loop")
     fp[:, K.F_BOUND] = options.divergence_bound

@@ -218,9 +218,9 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
     # Programs that read the time are run at every evaluation; the others are filled in once.
     # LABC: xi2_ref and its derivatives enter the law with the planned rule only (zeros otherwise).
     law_programs = K.XI2_PROGRAM if law == "labc" and c.law.sacrificed != "planned" else n_programs
-    codes = programs.ops[0::2]
-    varying = [p for p in range(law_programs)
-               if np.isin(codes[programs.bounds[p] // 2:programs.bounds[p + 1] // 2], (TIME, TRUNC, UNTIL)).any()]
+    reads_time = np.isin(programs.ops[0::2], (TIME, TRUNC, UNTIL))
+    starts = programs.bounds // 2  # instruction index of each program's start (no program is empty)
+    varying = [p for p in range(law_programs) if reads_time[starts[p]:starts[p + 1]].any()]
     bounds = np.full(K.N_PROGRAMS + 1, programs.bounds[-1])  # a law with fewer programs: empty ones after
     bounds[:n_programs + 1] = programs.bounds
     iparams = np.zeros(K.I_HEADER + len(ops), dtype=np.int64)

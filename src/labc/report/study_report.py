@@ -11,6 +11,7 @@ import numpy as np
 from labc.analysis.study import StudyResult, settings_dict
 from labc.report.figures import histogram_figure
 from labc.outcome import EXIT_CODES
+from labc.simulate.batch import PILOT_MEMBERS, STEP_LADDER
 from labc.simulate.metadata import run_metadata
 
 
@@ -53,6 +54,23 @@ def table_note(result: StudyResult) -> str:
         missing = [v for v in result.settings.variants if v not in result.records]
         text = ("**Interrupted (Ctrl-C)**: the runs stopped there are counted as interrupted"
                 + (f"; not run: {', '.join(missing)}" if missing else "") + ". " + text)
+    return text
+
+
+def _steps(result: StudyResult) -> str:
+    """The RK4 step of each variant, in words, and how it was chosen."""
+    steps = {name: result.step(name) for name in result.records}
+    if len(set(steps.values())) == 1 and result.settings.step is not None:
+        return f"step {next(iter(steps.values())):g} s"
+    text = "step " + ", ".join(f"{steps[name]:g} s ({name})" for name in steps)
+    if result.settings.step is None:
+        s = result.settings
+        missed = [name for name, rec in result.records.items() if not rec.simulator["step_choice"]["met"]]
+        text += (f", each the coarsest of {', '.join(f'{h:g}' for h in STEP_LADDER)} s at which "
+                 f"{PILOT_MEMBERS} members spread over the sample end with the same status and final states within "
+                 f"{s.accuracy:g} (relative) when the step is halved")
+        if missed:
+            text += f" (no step met that for {', '.join(missed)}: the finest ran)"
     return text
 
 
@@ -125,10 +143,11 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
     sc = result.scenario
     payload = {"command": command, "scenario": sc.to_dict(), "settings": settings_dict(s),
                "samples": result.samples, "seed": result.seed, "table": result.table(),
-               "engines": {name: {k: rec.simulator.get(k) for k in ("engine", "threads", "notes", "accuracy")
+               "engines": {name: {k: rec.simulator.get(k) for k in ("engine", "threads", "step", "step_choice", "notes", "accuracy")
                                   if k in rec.simulator}
                            for name, rec in result.records.items()},
-               "metadata": run_metadata({"kind": "batch", "integrator": "RK4", "step": s.step})}
+               "metadata": run_metadata({"kind": "batch", "integrator": "RK4",
+                                         "step": {name: result.step(name) for name in result.records}})}
     js = out / "study.json"
     js.write_text(json.dumps(payload, indent=2, default=float) + "\n", encoding="utf-8")
     files.append(js)
@@ -140,7 +159,7 @@ def write_study(result: StudyResult, out_dir: str | Path, command: str,
         "",
         f"{result.samples} initial states, uniform in xi in [{s.xi_low}, {s.xi_high}], "
         f"xi_dot in [{s.xi_dot_low}, {s.xi_dot_high}] (NumPy default_rng, seed {result.seed}); gains "
-        f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with step {s.step:g} s "
+        f"{sc.gains.as_dict()}; horizon {sc.duration:g} s; batch RK4 with {_steps(result)} "
         f"({_engines(result)}). Converged: the run "
         f"completed and every abs(e_i) < {s.tolerance:g} at the end "
         f"({'against the origin' if sc.task == 'positioning' else 'against the reference'}); peaks and settling "

@@ -155,6 +155,103 @@ def run_batch(
     return record
 
 
+#: The RK4 steps :func:`choose_step` tries by default, coarsest first, each half the one before, seconds.
+STEP_LADDER = (0.08, 0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125)
+#: Members of a batch, spread over it, that :func:`choose_step` runs at each step it tries.
+PILOT_MEMBERS = 32
+
+
+def _subset(loop: ClosedLoop, members: np.ndarray) -> ClosedLoop:
+    """The loop of some members of a batch (their parameters and references)."""
+    return loop.with_parts(loop.controller.members(members), loop.references.select(members),
+                           loop.true_references.select(members))
+
+
+def _richardson(coarse: np.ndarray, fine: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The error of final states reached with step h (``coarse``), from those with h/2 (``fine``): RK4 is
+    of order 4, so it is about (x_h - x_{h/2}) 16/15. Absolute (largest over the states), and relative to
+    the largest magnitude of each member's initial state ``x0``."""
+    error = np.max(np.abs(coarse - fine), axis=1) * 16 / 15
+    return error, error / np.maximum(np.max(np.abs(x0), axis=1), np.finfo(float).tiny)
+
+
+def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
+                accuracy: float, engine: str = "python", ladder: tuple[float, ...] = STEP_LADDER,
+                members: int = PILOT_MEMBERS, max_steps: int | None = None) -> dict[str, Any]:
+    """The coarsest RK4 step of ``ladder`` whose results do not change when the step is halved.
+
+    Up to ``members`` members spread evenly over the batch are run at each step of the ladder,
+    coarsest first. Step h is accepted when, against the same members run with the next step
+    of the ladder (h/2), every member ends with the same status, and the final states of the
+    completed ones agree to ``accuracy`` relative to their initial state (the Richardson
+    estimate of :func:`run_batch`'s accuracy check). The status test matters as much as the
+    error: a step too coarse for a spike of an input makes members diverge that complete with
+    a finer step, and the error of the completed members alone does not show it.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The batch's loop (shared, or batched with one row per member).
+    initial_states : ndarray, shape (B, n_states)
+        The batch's initial states.
+    t_span : tuple of float
+        ``(t0, t1)``, seconds.
+    options : BatchOptions
+        Everything but the step (ignored here).
+    accuracy : float
+        Largest relative error of the final states accepted (> 0).
+    engine : str
+        The batch engine the pilot runs use (:func:`run_batch`).
+    ladder : tuple of float
+        Steps to try, coarsest first, each half the one before.
+    members : int
+        Pilot members.
+    max_steps : int, optional
+        Steps longer than ``(t1 - t0) / max_steps`` only (the run-size limit of the caller).
+
+    Returns
+    -------
+    dict
+        ``step`` (the chosen one; the finest tried when none is accepted), ``accuracy``, ``met``
+        (a step was accepted), ``members``, ``interrupted`` (Ctrl-C during a pilot run: ``step``
+        is then the finest run so far) and ``trials``: per step compared, its ``status_changes``
+        (members whose status differs at half the step) and ``relative`` (largest relative
+        error of the completed members; None when none completed at both steps).
+    """
+    if not accuracy > 0:
+        raise ValueError(f"accuracy: {accuracy!r} must be > 0")
+    x0 = checked_states(loop, initial_states)
+    span = float(t_span[1]) - float(t_span[0])
+    steps = [h for h in ladder if max_steps is None or span / h <= max_steps] or [max(ladder)]
+    chosen = np.unique(np.linspace(0, len(x0) - 1, min(members, len(x0))).astype(int))
+    pilot, pilot_x0 = _subset(loop, chosen), x0[chosen]
+    # The zeros of the denominator do not depend on the step: predicted once for every step tried.
+    zeros = _member_zeros(pilot, pilot_x0, float(t_span[0]), float(t_span[1])) \
+        if pilot.controller.singularity is not None else None
+    out: dict[str, Any] = {"step": steps[-1], "accuracy": accuracy, "met": False, "members": len(chosen),
+                           "interrupted": False, "trials": []}
+    previous = None
+    for h in steps:
+        record = _run_batch(pilot, pilot_x0, t_span, replace(options, step=h, accuracy_members=0), None, engine,
+                            zeros)
+        if np.any(record.status == Status.INTERRUPTED.value):
+            out.update(step=h if previous is None else previous[0], interrupted=True)
+            return out
+        if previous is not None:
+            coarse_step, coarse = previous
+            changes = int(np.sum(coarse.status != record.status))
+            done = (coarse.status == Status.COMPLETED.value) & (record.status == Status.COMPLETED.value)
+            relative = float(np.max(_richardson(coarse.final_state[done], record.final_state[done],
+                                                pilot_x0[done])[1])) if done.any() else None
+            out["trials"].append({"step": coarse_step, "check_step": h, "status_changes": changes,
+                                  "relative": relative})
+            if changes == 0 and (relative is None or relative <= accuracy):
+                out.update(step=coarse_step, met=True)
+                return out
+        previous = (h, record)
+    return out
+
+
 def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
                   record: BatchRecord, engine: str) -> dict[str, Any]:
     """The error of the final states, estimated on some completed members run again with half the step.
@@ -170,16 +267,13 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
                            "relative": None}
     if not len(chosen):
         return out
-    sub = loop.with_parts(loop.controller.members(chosen), loop.references.select(chosen),
-                          loop.true_references.select(chosen))
     finer = replace(options, step=float(record.simulator["step"]) / 2, accuracy_members=0)
-    check = _run_batch(sub, x0[chosen], t_span, finer, None, engine)
+    check = _run_batch(_subset(loop, chosen), x0[chosen], t_span, finer, None, engine)
     both = check.status == Status.COMPLETED.value
     if not both.any():
         return out
-    diff = np.max(np.abs(record.final_state[chosen][both] - check.final_state[both]), axis=1) * 16 / 15
-    scale = np.maximum(np.max(np.abs(x0[chosen][both]), axis=1), np.finfo(float).tiny)
-    out.update(check_step=finer.step, final_state_error=float(np.max(diff)), relative=float(np.max(diff / scale)))
+    error, relative = _richardson(record.final_state[chosen][both], check.final_state[both], x0[chosen][both])
+    out.update(check_step=finer.step, final_state_error=float(np.max(error)), relative=float(np.max(relative)))
     return out
 
 
@@ -196,8 +290,13 @@ def checked_states(loop: ClosedLoop, initial_states: np.ndarray) -> np.ndarray:
 
 
 def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
-               progress: Callable[[int], None] | None, engine: str) -> BatchRecord:
-    """:func:`run_batch` without the accuracy check."""
+               progress: Callable[[int], None] | None, engine: str,
+               predicted: list[list[Zero]] | None = None) -> BatchRecord:
+    """:func:`run_batch` without the accuracy check.
+
+    ``predicted``: the members' zeros of the denominator when already known (:func:`_member_zeros` of
+    this very loop and these states: runs of the same members with other steps share them).
+    """
     notes: list[str] = []
     if engine in ("auto", "compiled"):
         from labc.compiled.programs import NotCompilable
@@ -205,7 +304,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         try:
             from labc.compiled.batch import run_batch_compiled
 
-            return run_batch_compiled(loop, initial_states, t_span, options, progress)
+            return run_batch_compiled(loop, initial_states, t_span, options, progress, predicted=predicted)
         except NotCompilable as exc:
             notes.append(f"the compiled batch engine cannot run this loop ({exc}): it ran on the python engine")
     x = checked_states(loop, initial_states)
@@ -217,7 +316,8 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
     info = controller.singularity
     bounded = info is None or info.bounded
     bound = options.divergence_bound
-    predicted = _member_zeros(loop, x, t0, t1) if info is not None else None
+    if predicted is None and info is not None:
+        predicted = _member_zeros(loop, x, t0, t1)
     next_zero = np.zeros(B, dtype=int)
     seen: list[list[Zero]] = [[] for _ in range(B)]
     status = np.full(B, Status.COMPLETED.value, dtype=object)

@@ -12,8 +12,9 @@ from typing import Any
 import numpy as np
 
 
+@lru_cache(maxsize=1)
 def package_version() -> str:
-    """Installed version of labc."""
+    """Installed version of labc (read once: the package metadata does not change while it runs)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
