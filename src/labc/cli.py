@@ -61,9 +61,11 @@ def cli() -> None:
 @click.option("--max-rows", type=int, default=None,
               help="Override [simulation] max_rows: most output rows (samples when sampled) a run may hold "
                    "(default 1000000, about 1.2 GB).")
-@click.option("--no-figures", is_flag=True, help="Write only timeseries.csv and result.json.")
+@click.option("--no-figures", is_flag=True, help="Write only the time series and result.json.")
 @click.option("--format", "formats", default="png", show_default=True,
-              help="Figure formats, comma separated (png, pdf, svg).")
+              help="Formats, comma separated: of the time series, csv (timeseries.csv, the default), netcdf "
+                   "(timeseries.nc, xarray) or mat (timeseries.mat, MATLAB); of the figures, png (the default), pdf "
+                   "or svg. E.g. --format netcdf,pdf.")
 @click.option("--force", is_flag=True, help="Replace the files of another run in the output folder.")
 @click.option("--engine", type=click.Choice(["auto", "python", "compiled"]), default="auto", show_default=True,
               help="auto: the compiled engine (Numba kernels: the chained form and the planar machines, DOP853) "
@@ -76,16 +78,18 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, for
         animate_after: bool, **overrides: Any) -> None:
     """Simulate SCENARIO (a TOML file, or a shipped name such as paper-tracking).
 
-    Writes OUT/timeseries.csv (one row per output time), OUT/result.json (resolved
-    scenario, metadata, summary metrics, diagnosis) and figures of xi1, xi2, xi3, u1, u2
-    and of D, N, xi2_ez in OUT/figures. The exit code says how the run ended: 0
+    Writes OUT/timeseries.csv (one row per output time; --format netcdf or mat:
+    OUT/timeseries.nc or OUT/timeseries.mat instead), OUT/result.json (resolved scenario,
+    metadata, summary metrics, diagnosis) and figures of xi1, xi2, xi3, u1, u2 and of D, N,
+    xi2_ez in OUT/figures. The exit code says how the run ended: 0
     completed, 3 singular (a zero of D = xi1'' where N does not vanish), 4 diverged, 1
     failed, 130 interrupted; the outputs up to that point are written in every case.
     """
     import labc
     from labc.report.output import OutputFolder, safe_folder_name
+    from labc.simulate.result import DATA_FILES
 
-    fmt_list = _formats(formats)
+    data_formats, fmt_list = _run_formats(formats)
     sc = labc.load_scenario(scenario)
     options = {k: v for k, v in overrides.items() if v is not None}
     out = out_dir if out_dir is not None else Path("labc-out") / safe_folder_name(sc.name)
@@ -99,11 +103,12 @@ def run(scenario: str, out_dir: Path | None, no_figures: bool, formats: str, for
 
             n_figures = len(folder.write_tree(lambda staging: result_figures(result, staging / "figures",
                                                                              formats=fmt_list)))
-        folder.write_text("timeseries.csv", result.csv_text())
+        data_files = [folder.write(DATA_FILES[f], lambda p, f=f: _DATA_WRITERS[f](result, p)).name
+                      for f in data_formats]
         folder.write_text("result.json", result.json_text())  # last: its presence marks a complete set
         animation = _animate_after_run(result, folder) if animate_after else None
     _print_summary(result)
-    click.echo(f"wrote {out / 'timeseries.csv'}, {out / 'result.json'}"
+    click.echo(f"wrote {', '.join(str(out / f) for f in data_files)}, {out / 'result.json'}"
                + ("" if no_figures else f" and {n_figures} figure files in {out / 'figures'}")
                + (" (replacing the previous run of this scenario)" if folder.replaced and not force else ""))
     if animation is not None:
@@ -784,6 +789,24 @@ def _claims(out_dir: Path | None, formats: list[str], force: bool, samples: int)
         click.echo(f"({claim.key}) {claim.title}: {claim.verdict}")
     click.echo(f"the findings, with their tables: {out / 'claims.md'}")
     click.echo(f"wrote {len(files)} files in {out} (claims.md, claims.json, comparisons/)")
+
+
+#: How ``labc run --format`` writes each data format (the file names are ``labc.simulate.result.DATA_FILES``).
+_DATA_WRITERS = {"csv": lambda result, path: path.write_text(result.csv_text(), encoding="utf-8"),
+                 "netcdf": lambda result, path: result.to_netcdf(path),
+                 "mat": lambda result, path: result.to_mat(path)}
+
+
+def _run_formats(text: str) -> tuple[list[str], list[str]]:
+    """``labc run --format``: the data formats (default csv) and the figure formats (default png) in one list."""
+    words = [f.strip().lower() for f in text.split(",") if f.strip()]
+    data = [f for f in words if f in _DATA_WRITERS]
+    figures = [f for f in words if f not in _DATA_WRITERS]
+    bad = [f for f in figures if f not in ("png", "pdf", "svg")]
+    if not words or bad:
+        raise click.BadParameter(f"{text!r}: use csv, netcdf or mat for the time series and png, pdf or svg for "
+                                 "the figures, comma separated", param_hint="--format")
+    return list(dict.fromkeys(data)) or ["csv"], list(dict.fromkeys(figures)) or ["png"]
 
 
 def _formats(text: str) -> list[str]:

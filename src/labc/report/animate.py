@@ -169,6 +169,7 @@ def read_machine_run(run_dir: str | Path) -> tuple[Any, PlanarMachine]:
     import json
 
     from labc.simulate.result import (
+        DATA_FILES,
         RESULT_FILE,
         TIMESERIES_FILE,
         Result,
@@ -179,7 +180,8 @@ def read_machine_run(run_dir: str | Path) -> tuple[Any, PlanarMachine]:
     again = f"make it again with labc run SCENARIO --out {run_dir} --force"
     if not run_dir.is_dir():
         raise ResultFileError(f"{run_dir}: no such folder; give the --out folder of a labc run")
-    for name in (RESULT_FILE, TIMESERIES_FILE):
+    data = [name for name in DATA_FILES.values() if (run_dir / name).is_file()]  # whichever --format wrote
+    for name in (RESULT_FILE, data[0] if data else TIMESERIES_FILE):
         if not (run_dir / name).is_file():
             raise ResultFileError(f"{run_dir / name}: no such file; {run_dir} is not a complete run folder: {again}")
     json_path = run_dir / RESULT_FILE

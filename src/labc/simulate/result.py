@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from labc.errors import LabcError
 from labc.outcome import Status, Stop
+from labc.simulate.result_formats import DATA_FILES, READERS, ResultFileError
 
 #: Columns of a run of the LABC controller on the chained form (``timeseries.csv``).
 #: Other plants and controllers name their own (:attr:`Result.columns`).
@@ -20,13 +20,9 @@ COLUMNS: tuple[str, ...] = (
     "xi1_ref", "xi2_ref", "xi3_ref", "xi2_ez", "D", "N", "u1", "u2", "e1", "e2", "e3",
 )  # fmt: skip
 
-#: File names a run writes into its folder.
+#: File names a run writes into its folder: the time series (one of :data:`DATA_FILES`) and the rest.
 TIMESERIES_FILE = "timeseries.csv"
 RESULT_FILE = "result.json"
-
-
-class ResultFileError(LabcError, ValueError):
-    """A result folder or file cannot be read back (the message names it and why)."""
 
 
 @dataclass
@@ -105,14 +101,34 @@ class Result:
 
         return pd.DataFrame({name: self.signals[name] for name in self.columns})
 
-    def plot(self, kind: str = "states"):
-        """A matplotlib Figure of the run: ``kind`` is ``"states"``, ``"errors"``, ``"inputs"`` or ``"diagnostics"``.
+    def plot(self, kind: str = "states", ax=None):
+        """A matplotlib Figure of the run (matplotlib is imported on the first call).
 
-        See :func:`labc.report.figures.plot_result`.
+        Parameters
+        ----------
+        kind : str
+            ``"states"``, ``"errors"``, ``"inputs"`` or ``"diagnostics"`` (abs(D), abs(N),
+            abs(xi2_ez) with the zeros of D marked).
+        ax : matplotlib Axes or sequence of Axes, optional
+            Draw into these (one per panel of ``kind``) instead of a new figure.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            See :func:`labc.report.figures.plot_result`.
         """
         from labc.report.figures import plot_result
 
-        return plot_result(self, kind)
+        return plot_result(self, kind, ax=ax)
+
+    def to_xarray(self):  # -> xarray.Dataset (import kept lazy)
+        """The run as an ``xarray.Dataset``: dimension ``time``, one variable per column, the diagnosis as attributes.
+
+        See :func:`labc.simulate.result_formats.to_xarray`.
+        """
+        from labc.simulate.result_formats import to_xarray
+
+        return to_xarray(self)
 
     def diagnosis(self) -> dict[str, Any]:
         """Status, stop, zero crossings and notes as plain data."""
@@ -156,53 +172,109 @@ class Result:
         path.write_text(self.json_text(), encoding="utf-8")
         return path
 
+    def to_netcdf(self, path: str | Path) -> Path:
+        """Write ``timeseries.nc``: :meth:`to_xarray` as NetCDF-4 (a whole result: it holds ``result.json`` too)."""
+        from labc.simulate.result_formats import write_netcdf
+
+        return write_netcdf(self, path)
+
+    def to_mat(self, path: str | Path) -> Path:
+        """Write ``timeseries.mat`` for MATLAB (a whole result; names in :mod:`labc.simulate.result_formats`)."""
+        from labc.simulate.result_formats import write_mat
+
+        return write_mat(self, path)
+
     @classmethod
-    def read(cls, folder_or_csv: str | Path, json_path: str | Path | None = None) -> "Result":
-        """Read a result back from the folder a run wrote (or from its CSV and JSON files).
+    def read(cls, path: str | Path, json_path: str | Path | None = None) -> "Result":
+        """Read a result back from the folder a run wrote, or from its files.
 
         Parameters
         ----------
-        folder_or_csv : str or Path
-            The run's folder (holding ``timeseries.csv`` and ``result.json``), or the CSV file.
+        path : str or Path
+            The run's folder (``result.json`` and one of ``timeseries.csv``, ``timeseries.nc``,
+            ``timeseries.mat``; the first present in that order), or a data file: with
+            ``json_path`` any of the three, alone a ``.nc`` or ``.mat`` file (they hold what
+            ``result.json`` does).
         json_path : str or Path, optional
-            The JSON file, when the first argument is the CSV file.
+            The JSON file, when ``path`` is a data file.
 
         Raises
         ------
         ResultFileError
             A file is missing, unreadable, or not what a labc run writes.
         """
-        first = Path(folder_or_csv)
-        if json_path is None:
-            if not first.is_dir():
-                raise ResultFileError(f"{first}: not a folder; give the folder a run wrote, or its CSV and JSON files")
-            csv_path, json_path = first / TIMESERIES_FILE, first / RESULT_FILE
+        first = Path(path)
+        if json_path is None and first.is_dir():
+            present = [first / name for name in DATA_FILES.values() if (first / name).exists()]
+            if not present:
+                raise ResultFileError(f"{first}: holds none of {', '.join(DATA_FILES.values())}; give the folder "
+                                      f"labc run wrote")
+            data_path, json_path = present[0], first / RESULT_FILE
+        elif json_path is None:
+            if first.suffix not in READERS:
+                raise ResultFileError(f"{first}: not a folder, a .nc or a .mat file; give the folder a run wrote, "
+                                      f"or its {TIMESERIES_FILE} and {RESULT_FILE}")
+            payload, signals = READERS[first.suffix](first)
+            return cls._from_files(payload, signals, first)
         else:
-            csv_path, json_path = first, Path(json_path)
+            data_path = first
         try:
             payload = json.loads(Path(json_path).read_text(encoding="utf-8"))
-            with open(csv_path, encoding="utf-8") as fh:
-                header = tuple(fh.readline().strip().split(","))
+            if not isinstance(payload, dict) or "diagnosis" not in payload:
+                raise ValueError("no diagnosis: not a labc result.json")
         except FileNotFoundError as exc:
-            raise ResultFileError(f"{exc.filename}: no such file; a run writes {TIMESERIES_FILE} and "
-                                  f"{RESULT_FILE}") from None
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ResultFileError(f"{json_path} or {csv_path}: cannot be read ({exc})") from None
+            raise ResultFileError(f"{exc.filename}: no such file; a run writes {RESULT_FILE} and one of "
+                                  f"{', '.join(DATA_FILES.values())}") from None
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ResultFileError(f"{json_path}: cannot be read ({exc}); run labc run again") from None
         expected = tuple(payload.get("columns") or COLUMNS)
-        if header != expected or header[:1] != ("t",):
-            raise ResultFileError(f"{csv_path}: header {','.join(header)[:80]!r} is not the one {json_path} "
-                                  f"describes ({','.join(expected)[:80]})")
+        if data_path.suffix in READERS:
+            own, signals = READERS[data_path.suffix](data_path)
+            if tuple(own["columns"]) != expected:
+                raise ResultFileError(f"{data_path}: its columns are not the ones {json_path} describes; read the "
+                                      "files of one run")
+        else:
+            signals = _read_csv(data_path, expected, Path(json_path))
+        return cls._from_files(payload, signals, data_path)
+
+    @classmethod
+    def _from_files(cls, payload: dict[str, Any], signals: dict[str, np.ndarray], where: Path) -> "Result":
+        """A Result of what ``result.json`` holds (``payload``) and the signals read beside it."""
+        try:
+            columns = tuple(payload.get("columns") or COLUMNS)
+            diag = payload["diagnosis"]
+            stop = diag.get("stop") or diag.get("singularity")
+            status = Status(diag["status"])
+            return cls(signals=signals, scenario=payload["scenario"], metadata=payload["metadata"], status=status,
+                       stop=None if stop is None else Stop.from_dict({"status": status.value, **stop}),
+                       crossings=diag.get("d_crossings", []), summary=payload.get("summary", {}),
+                       notes=diag.get("notes", []), columns=columns)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ResultFileError(f"{where}: the result it describes is incomplete ({type(exc).__name__}: {exc}); "
+                                  "run labc run again") from None
+
+
+def _read_csv(csv_path: Path, expected: tuple[str, ...], json_path: Path) -> dict[str, np.ndarray]:
+    """The signals of ``timeseries.csv``, its header checked against the columns ``result.json`` names."""
+    try:
+        with open(csv_path, encoding="utf-8") as fh:
+            header = tuple(fh.readline().strip().split(","))
+    except FileNotFoundError as exc:
+        raise ResultFileError(f"{exc.filename}: no such file; a run writes {TIMESERIES_FILE} and {RESULT_FILE}") \
+            from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ResultFileError(f"{csv_path}: cannot be read ({exc})") from None
+    if header != expected or header[:1] != ("t",):
+        raise ResultFileError(f"{csv_path}: header {','.join(header)[:80]!r} is not the one {json_path} "
+                              f"describes ({','.join(expected)[:80]})")
+    try:
         table = np.loadtxt(csv_path, delimiter=",", skiprows=1, ndmin=2)
-        if table.shape[1] != len(header):
-            raise ResultFileError(f"{csv_path}: rows have {table.shape[1]} values for {len(header)} columns")
-        signals = {name: table[:, i].copy() for i, name in enumerate(header)}
-        diag = payload["diagnosis"]
-        stop = diag.get("stop") or diag.get("singularity")
-        status = Status(diag["status"])
-        return cls(signals=signals, scenario=payload["scenario"], metadata=payload["metadata"], status=status,
-                   stop=None if stop is None else Stop.from_dict({"status": status.value, **stop}),
-                   crossings=diag.get("d_crossings", []), summary=payload.get("summary", {}),
-                   notes=diag.get("notes", []), columns=header)
+    except ValueError as exc:
+        raise ResultFileError(f"{csv_path}: not numbers a run writes ({str(exc)[:100]}); run labc run again") \
+            from None
+    if table.shape[1] != len(header):
+        raise ResultFileError(f"{csv_path}: rows have {table.shape[1]} values for {len(header)} columns")
+    return {name: table[:, i].copy() for i, name in enumerate(header)}
 
 
 def _jsonable(value: Any) -> Any:
