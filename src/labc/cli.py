@@ -854,6 +854,14 @@ def main(argv: list[str] | None = None) -> int:
     # Overflow in a blowing-up closed loop is reported as a result (status, NaN), not as a
     # flood of NumPy warnings on the terminal.
     warnings.simplefilter("ignore", RuntimeWarning)
+    # The command only writes figure files: Matplotlib's file backend, chosen without importing
+    # Matplotlib (labc --help stays fast). labc.report.figures leaves the backend to its user.
+    if "matplotlib" in sys.modules:
+        import matplotlib
+
+        matplotlib.use("Agg")
+    else:
+        os.environ.setdefault("MPLBACKEND", "Agg")
     try:
         cli.main(args=argv, prog_name="labc", standalone_mode=False)
     except click.exceptions.Exit as exc:

@@ -676,7 +676,7 @@ class MachineMovie:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
-        from labc.report.figures import _run_note
+        from labc.report.figures import run_note
 
         self.scene = scene = _SCENES[self.plant.kind](self.plant, self.sig, self.extent_rows)
         pts = scene.points()
@@ -703,7 +703,7 @@ class MachineMovie:
             ax.set_ylabel("y (m)")
             scene.build(ax, float(2 * half.max()))
             name = self.result.scenario.get("name", "run")
-            note = "; ".join(p for p in (_run_note(self.result), *scene.notes) if p)
+            note = "; ".join(p for p in (run_note(self.result), *scene.notes) if p)
             ax.set_title(f"{name}: {machine_title(self.plant)}" + (f"\n{note}" if note else ""))
             handles, labels = zip(*scene.legend)
             fig.legend(handles, labels, loc="lower center", ncol=LEGEND_COLUMNS, frameon=False, bbox_to_anchor=(0.5, 0.0),

@@ -2,6 +2,13 @@
 
 Sized for a printed column (3.5 x 2.5 in) with fonts that stay legible there; written as
 PNG (300 dpi) and PDF.
+
+From Python: :func:`plot_result` (behind ``Result.plot(kind)``) draws a run into a new
+figure or into your axes; :func:`result_panels` gives the curves of each panel as data;
+:func:`result_figures` writes a run's standard figure files; :func:`line_figure`,
+:func:`draw_curves` and :func:`histogram_figure` draw :class:`Curve` objects in the same
+style. Importing this module imports Matplotlib (``import labc`` does not) and leaves its
+backend alone: the ``labc`` command chooses the file backend (Agg) itself.
 """
 
 from __future__ import annotations
@@ -11,11 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
-
-matplotlib.use("Agg")  # files only: no display needed, none may exist
-import matplotlib.pyplot as plt  # noqa: E402
-import matplotlib.ticker  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import matplotlib.ticker
+import numpy as np
 
 BLUE, RED, GREEN, ORANGE, MAGENTA = "tab:blue", "tab:red", "tab:green", "tab:orange", "m"
 
@@ -37,7 +42,19 @@ SIZE = (3.5, 2.5)
 
 @dataclass(frozen=True)
 class Curve:
-    """One line of a figure: data, legend label and style."""
+    """One line of a figure: data, legend label and style.
+
+    Attributes
+    ----------
+    x, y : ndarray
+        The data (time and signal).
+    label : str
+        Legend entry (Matplotlib mathtext allowed).
+    color, linestyle, drawstyle : str
+        Matplotlib styles (``drawstyle="steps-post"`` for a held, sampled input).
+    marker : str or None
+        Marker of each point (None: a plain line).
+    """
 
     x: np.ndarray
     y: np.ndarray
@@ -46,6 +63,10 @@ class Curve:
     linestyle: str = "-"
     drawstyle: str = "default"
     marker: str | None = None
+
+
+#: The kinds of :func:`plot_result` (``Result.plot(kind)``).
+PLOT_KINDS = ("states", "errors", "inputs", "diagnostics")
 
 
 def line_figure(
@@ -111,7 +132,22 @@ def line_figure(
 
 def draw_curves(ax, curves: Sequence[Curve], *, logy: bool = False, stop: float | None = None,
                 symlog: bool = False) -> None:
-    """Draw curves on ``ax`` with the package's axis conventions (used by files and by :func:`plot_result`)."""
+    """Draw curves on ``ax`` with the package's axis conventions (used by files and by :func:`plot_result`).
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+        Where to draw.
+    curves : sequence of Curve
+        What to draw, in order (later curves on top).
+    logy : bool
+        Logarithmic y-axis.
+    stop : float, optional
+        Time at which the run stopped: marked by a dotted vertical line, and the y-axis is
+        fitted to the run before it.
+    symlog : bool
+        Symmetric-log y-axis (a run that diverged).
+    """
     for c in curves:
         ax.plot(c.x, c.y, color=c.color, linestyle=c.linestyle, drawstyle=c.drawstyle, marker=c.marker,
                 markersize=3, label=c.label)
@@ -181,8 +217,27 @@ def _widen_flat_axis(ax, curves: Sequence[Curve], logy: bool) -> None:
         ax.set_ylim(min(0.0, 1.25 * lo), max(0.0, 1.25 * hi))
 
 
-def _panels(result, kind: str) -> list[tuple[str, str, list[Curve]]]:
-    """(file stem, y label, curves) of each panel of a figure kind, from the columns the run has."""
+def result_panels(result, kind: str) -> list[tuple[str, str, list[Curve]]]:
+    """The panels of a figure kind of one run, as data, from the columns the run has.
+
+    Parameters
+    ----------
+    result : Result
+        A simulation result.
+    kind : str
+        One of :data:`PLOT_KINDS`.
+
+    Returns
+    -------
+    list of (str, str, list of Curve)
+        ``(file stem, y label, curves)`` of each panel, top to bottom (empty when the run
+        has none of the signals: a plant without chained coordinates has no errors).
+
+    Raises
+    ------
+    ValueError
+        ``kind`` is not one of :data:`PLOT_KINDS` (the message lists them).
+    """
     s = result.signals
     t = s["t"]
     sampled = result.metadata.get("simulator", {}).get("kind") == "sampled"
@@ -216,14 +271,11 @@ def _panels(result, kind: str) -> list[tuple[str, str, list[Curve]]]:
         if curves:
             panels.append(("diagnostics", "magnitude", curves))
     else:
-        raise ValueError(f"kind: {kind!r}; use 'states', 'errors', 'inputs' or 'diagnostics'")
+        raise ValueError(f"kind: {kind!r}; use one of {', '.join(PLOT_KINDS)}")
     return panels
 
 
-PLOT_KINDS = ("states", "errors", "inputs", "diagnostics")
-
-
-def plot_result(result, kind: str = "states"):
+def plot_result(result, kind: str = "states", ax=None):
     """A matplotlib Figure of one run: one panel per signal of ``kind``.
 
     Parameters
@@ -232,35 +284,55 @@ def plot_result(result, kind: str = "states"):
         A simulation result.
     kind : str
         ``"states"`` (xi1, xi2 with xi2_ez, xi3 and their references), ``"errors"``
-        (e1, e2, e3), ``"inputs"`` (u1, u2) or ``"diagnostics"`` (abs(D), abs(N),
-        abs(xi2_ez) on a log axis, with every zero of D marked).
+        (e1, e2, e3), ``"inputs"`` (u1, u2; a machine's forces are in
+        :func:`labc.report.machine.machine_figure`) or ``"diagnostics"``
+        (abs(D), abs(N), abs(xi2_ez) on a log axis, with every zero of D marked).
+    ax : matplotlib.axes.Axes or sequence of Axes, optional
+        Draw into these, one per panel (``len(result_panels(result, kind))`` of them; a
+        single Axes for a kind of one panel), instead of a new figure.
 
     Returns
     -------
     matplotlib.figure.Figure
-        Not saved and not shown: ``fig.savefig(...)`` or display it in a notebook.
+        The new figure, or the one holding ``ax``. Not saved and not shown:
+        ``fig.savefig(...)``, ``plt.show()``, or display it in a notebook.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kind`` (the message lists the kinds), a run without those signals, or
+        as many axes as there are not panels.
     """
-    panels = _panels(result, kind)
+    panels = result_panels(result, kind)
     if not panels:
         raise ValueError(f"kind {kind!r}: this result has no such signals (columns: {', '.join(result.columns)})")
     stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged", "left_region") else None
     symlog = result.status.value == "diverged"
     with plt.rc_context(STYLE):
-        fig, axes = plt.subplots(len(panels), 1, figsize=(6.0, 1.9 * len(panels) + 0.4), sharex=True,
-                                 layout="constrained", squeeze=False)
-        for ax, (_, ylabel, curves) in zip(axes[:, 0], panels):
-            diagnostics = kind == "diagnostics"
-            draw_curves(ax, curves, logy=diagnostics, stop=stop, symlog=symlog and not diagnostics)
+        if ax is None:
+            fig, grid = plt.subplots(len(panels), 1, figsize=(6.0, 1.9 * len(panels) + 0.4), sharex=True,
+                                     layout="constrained", squeeze=False)
+            axes = list(grid[:, 0])
+        else:
+            axes = list(np.ravel(np.asarray(ax, dtype=object)))
+            if len(axes) != len(panels):
+                raise ValueError(f"ax: kind {kind!r} of this run draws {len(panels)} panel(s); give as many Axes, "
+                                 "or none for a new figure")
+            fig = axes[0].figure
+        diagnostics = kind == "diagnostics"
+        for axis, (_, ylabel, curves) in zip(axes, panels):
+            draw_curves(axis, curves, logy=diagnostics, stop=stop, symlog=symlog and not diagnostics)
             if diagnostics:
                 for c in result.crossings:
-                    ax.axvline(c["time"], color=RED if c.get("verdict") == "singular" else "0.6", linewidth=0.6,
-                               alpha=0.6)
-            ax.set_ylabel(ylabel)
-            ax.legend(loc="best", framealpha=0.85)
-        axes[-1, 0].set_xlabel("time t (s)")
-        note = _run_note(result)
-        name = result.scenario.get("name", "run")
-        fig.suptitle(f"{name}: {kind}" + (f" ({note})" if note else ""), fontsize=8)
+                    axis.axvline(c["time"], color=RED if c.get("verdict") == "singular" else "0.6", linewidth=0.6,
+                                 alpha=0.6)
+            axis.set_ylabel(ylabel)
+            axis.legend(loc="best", framealpha=0.85)
+        axes[-1].set_xlabel("time t (s)")
+        if ax is None:
+            note = run_note(result)
+            name = result.scenario.get("name", "run")
+            fig.suptitle(f"{name}: {kind}" + (f" ({note})" if note else ""), fontsize=8)
     return fig
 
 
@@ -288,16 +360,16 @@ def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",
     """
     out_dir = Path(out_dir)
     name = result.scenario.get("name", "run")
-    note = _run_note(result)
+    note = run_note(result)
     stop = result.stop.time if result.stop is not None and result.status.value in ("singular", "diverged", "left_region") else None
     symlog = result.status.value == "diverged"
     files: list[Path] = []
     for kind in ("states", "inputs"):
-        for stem, ylabel, curves in _panels(result, kind):
+        for stem, ylabel, curves in result_panels(result, kind):
             title = f"{name}: {ylabel}" if kind == "states" else f"{name}: control action {ylabel}"
             files += line_figure(out_dir / stem, curves, xlabel="time t (s)", ylabel=ylabel, title=title, note=note,
                                  formats=formats, stop=stop, symlog=symlog)
-    for stem, ylabel, curves in _panels(result, "diagnostics"):
+    for stem, ylabel, curves in result_panels(result, "diagnostics"):
         files += line_figure(out_dir / stem, curves, xlabel="time t (s)", ylabel=ylabel, logy=True,
                              title=f"{name}: sacrificed variable, D and N", note=note, formats=formats, stop=stop)
     from labc.report.machine import machine_figure, machine_of
@@ -308,7 +380,8 @@ def result_figures(result, out_dir: str | Path, formats: Sequence[str] = ("png",
     return files
 
 
-def _run_note(result) -> str | None:
+def run_note(result) -> str | None:
+    """One line on how a run was simulated and ended (``"continuous, DOP853, rtol 1e-10; singular at t = 3.621 s"``), or None."""
     sim = result.metadata.get("simulator", {})
     parts = []
     if sim.get("kind") == "sampled":
@@ -377,3 +450,7 @@ def histogram_figure(
         ax.set_ylabel("runs")
         ax.legend(loc="best", framealpha=0.85)
         return _save(fig, ax, path_stem, title, note, formats)
+
+
+__all__ = ["BLUE", "GREEN", "MAGENTA", "ORANGE", "PLOT_KINDS", "RED", "SIZE", "STYLE", "Curve", "draw_curves",
+           "histogram_figure", "line_figure", "plot_result", "result_figures", "result_panels", "run_note"]
