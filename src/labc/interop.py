@@ -241,6 +241,9 @@ def _gain_values(gains: Any) -> dict[str, float]:
     from labc.controllers.labc import Gains
 
     if hasattr(gains, "gains") and not isinstance(gains, Mapping):  # a Scenario
+        if gains.gains is None:
+            raise LabcTypeError(f"gains: scenario {gains.name!r} has no [gains] table; add k10, k11, k20, k21, k30, "
+                                "k31 to it, or pass the gains themselves")
         gains = gains.gains
     if isinstance(gains, Mapping):
         missing = [k for k in GAIN_NAMES if k not in gains]
