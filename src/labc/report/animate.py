@@ -169,6 +169,7 @@ def read_machine_run(run_dir: str | Path) -> tuple[Any, PlanarMachine]:
     import json
 
     from labc.simulate.result import (
+        DATA_FILES,
         RESULT_FILE,
         TIMESERIES_FILE,
         Result,
@@ -179,7 +180,8 @@ def read_machine_run(run_dir: str | Path) -> tuple[Any, PlanarMachine]:
     again = f"make it again with labc run SCENARIO --out {run_dir} --force"
     if not run_dir.is_dir():
         raise ResultFileError(f"{run_dir}: no such folder; give the --out folder of a labc run")
-    for name in (RESULT_FILE, TIMESERIES_FILE):
+    data = [name for name in DATA_FILES.values() if (run_dir / name).is_file()]  # whichever --format wrote
+    for name in (RESULT_FILE, data[0] if data else TIMESERIES_FILE):
         if not (run_dir / name).is_file():
             raise ResultFileError(f"{run_dir / name}: no such file; {run_dir} is not a complete run folder: {again}")
     json_path = run_dir / RESULT_FILE
@@ -674,7 +676,7 @@ class MachineMovie:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
-        from labc.report.figures import _run_note
+        from labc.report.figures import run_note
 
         self.scene = scene = _SCENES[self.plant.kind](self.plant, self.sig, self.extent_rows)
         pts = scene.points()
@@ -701,7 +703,7 @@ class MachineMovie:
             ax.set_ylabel("y (m)")
             scene.build(ax, float(2 * half.max()))
             name = self.result.scenario.get("name", "run")
-            note = "; ".join(p for p in (_run_note(self.result), *scene.notes) if p)
+            note = "; ".join(p for p in (run_note(self.result), *scene.notes) if p)
             ax.set_title(f"{name}: {machine_title(self.plant)}" + (f"\n{note}" if note else ""))
             handles, labels = zip(*scene.legend)
             fig.legend(handles, labels, loc="lower center", ncol=LEGEND_COLUMNS, frameon=False, bbox_to_anchor=(0.5, 0.0),
