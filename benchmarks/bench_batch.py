@@ -56,7 +56,7 @@ def main() -> None:
     print(f"planned positioning, {duration:g} s horizon, plan {horizon:g} s")
     print(f"adaptive DOP853, one run at a time : {t_single * 1e3:9.2f} ms per run ({args.samples} runs)")
     for size, t in timings.items():
-        print(f"batch RK4 (step {settings.step:g} s), {size:5d} runs : {t * 1e3:9.2f} ms per run"
+        print(f"batch RK4 (step {batch_options(sc, settings).step:g} s), {size:5d} runs : {t * 1e3:9.2f} ms per run"
               f"   speed-up x{t_single / t:7.1f}")
     print(f"max |final state difference| batch vs adaptive on the {args.samples} common runs: {diff:.2e}")
 

@@ -382,7 +382,7 @@ def batch_figures(samples: int, repeats: int, study_samples: int) -> dict[str, A
     batch_engines = supported_engines(run_batch, ENGINES)
     study_engines = supported_engines(run_study, ENGINES)
     out: dict[str, Any] = {"scenario": BATCH_SCENARIO, "duration": BATCH_DURATION, "samples": samples,
-                           "repeats": repeats, "step": settings.step, "engines": list(batch_engines),
+                           "repeats": repeats, "step": options.step, "engines": list(batch_engines),
                            "batch": [], "study": [], "refused": []}
     loops = {v: variant_loop(sc, settings, v, states) for v in settings.variants}
     calls = {}

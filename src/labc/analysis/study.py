@@ -186,6 +186,16 @@ def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
                         rtol=sim.rtol, atol=sim.atol, accuracy_members=ACCURACY_MEMBERS)
 
 
+def stepped_options(loop: ClosedLoop, x0: np.ndarray, span: tuple[float, float], options: BatchOptions,
+                    settings: StudySettings, engine: str = "compiled") -> tuple[BatchOptions, dict[str, Any] | None]:
+    """The batch options of one variant with its RK4 step: the study's, or with ``step = "auto"`` the one
+    :func:`labc.simulate.batch.choose_step` chooses for the variant's loop and states (returned too, else None)."""
+    if settings.step is not None:
+        return dataclasses.replace(options, step=settings.step), None
+    choice = choose_step(loop, x0, span, options, settings.accuracy, engine=engine, max_steps=limits.MAX_STUDY_STEPS)
+    return dataclasses.replace(options, step=choice["step"]), choice
+
+
 def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
               progress: Callable[[str, int, int], Callable[[int], None]] | None = None,
               engine: str = "compiled") -> StudyResult:
@@ -220,15 +230,10 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     for i, variant in enumerate(settings.variants):
         loop = variant_loop(scenario, settings, variant, states)
         x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
-        options = batch_options(scenario, settings)
-        choice = None
-        if settings.step is None:  # "auto": the coarsest step whose results survive halving it
-            choice = choose_step(loop, x0, span, options, settings.accuracy, engine=engine,
-                                 max_steps=limits.MAX_STUDY_STEPS)
-            if choice["interrupted"]:
-                stopped_choosing = True
-                break  # Ctrl-C: the variants done so far are kept, the others are not started
-            options = dataclasses.replace(options, step=choice["step"])
+        options, choice = stepped_options(loop, x0, span, batch_options(scenario, settings), settings, engine)
+        if choice is not None and choice["interrupted"]:
+            stopped_choosing = True
+            break  # Ctrl-C: the variants done so far are kept, the others are not started
         n_steps = int(np.ceil(scenario.duration / options.step - 1e-9))
         callback = progress(variant, i, n_steps) if progress is not None else None
         records[variant] = run_batch(loop, x0, span, options, progress=callback, engine=engine)

@@ -176,7 +176,7 @@ def positioning(settings: ClaimsSettings, progress: Callable[[str], None]) -> tu
     """Claim (b): every controller from the paper's state and from a sample of initial states."""
     import labc
     from labc.analysis.compare import compare, scenario_for
-    from labc.analysis.study import sample_initial_states, study_settings
+    from labc.analysis.study import sample_initial_states, stepped_options, study_settings
     from labc.simulate import BatchOptions, closed_loop, run_batch
 
     progress("(b) paper-positioning")
@@ -185,6 +185,7 @@ def positioning(settings: ClaimsSettings, progress: Callable[[str], None]) -> tu
     box = study_settings(study)
     states = sample_initial_states(box, settings.samples, settings.seed)
     table = []
+    steps: dict[str, float] = {}  # each batch's RK4 step
     for run in paper.runs:
         name = run.name
         variant = scenario_for(study, name)
@@ -205,7 +206,10 @@ def positioning(settings: ClaimsSettings, progress: Callable[[str], None]) -> tu
             n = len(picked)
         else:
             x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
-            record = run_batch(loop, x0, (0.0, variant.duration), BatchOptions(step=box.step, tolerance=TOLERANCE))
+            options, _ = stepped_options(loop, x0, (0.0, variant.duration), BatchOptions(tolerance=TOLERANCE), box,
+                                         engine="auto")
+            steps[name] = options.step
+            record = run_batch(loop, x0, (0.0, variant.duration), options, engine="auto")
             status = record.status
             converged = settled(status, record.summary["settling_time"], variant.duration)
             peak_u2 = np.asarray(record.summary["peak_abs_u2"], dtype=float)
@@ -237,7 +241,9 @@ def positioning(settings: ClaimsSettings, progress: Callable[[str], None]) -> tu
             "supported: from either; not supported: from neither.")
     notes = [f"Initial states uniform in xi in {list(box.xi_low)}..{list(box.xi_high)}, xi' in "
              f"{list(box.xi_dot_low)}..{list(box.xi_dot_high)} (seed {settings.seed}); batch engine, RK4 step "
-             f"{box.step:g} s; converged: completed with every |xi_i| < {TOLERANCE:g} over the last "
+             + ", ".join(f"{h:g} s ({name})" for name, h in steps.items())
+             + (" (each chosen as labc study chooses it: docs/study.md, 'The step')" if box.step is None else "")
+             + f"; converged: completed with every |xi_i| < {TOLERANCE:g} over the last "
              f"{SETTLED_FRACTION:.0%} of the {study.duration:g}-s run (the velocities are not part of the test).",
              "The cascaded law has u1_ref = 0 in positioning (its requirement is not met): it brings xi1 to rest "
              "and leaves xi3 where it is.",

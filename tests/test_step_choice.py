@@ -1,0 +1,89 @@
+"""The study's step choice (``study.step = "auto"``): checked against a second integrator and finer steps.
+
+:func:`labc.simulate.batch.choose_step` accepts the coarsest step whose pilot members keep their
+statuses, and whose final states change by less than the accuracy, when the step is halved.
+These tests check what the choice promises against truths it did not use: the adaptive DOP853
+engine at tight tolerances for the final states, and a batch at a quarter of the chosen step
+for the statuses of every member, pilot or not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import labc
+from labc.analysis.study import batch_options, run_study, sample_initial_states, study_settings, variant_loop
+from labc.errors import ScenarioError
+from labc.simulate.batch import choose_step, run_batch
+
+GAINS = {"k10": 0.15, "k11": 0.15, "k20": 0.45, "k21": 0.45, "k30": 0.95, "k31": 0.95}
+STATES = ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot")
+
+
+def _scenario(**study):
+    return labc.scenario_from_dict({
+        "name": "pos", "task": "positioning", "controller": "labc", "duration": 30.0,
+        "initial": {"xi": [1.0, 0.0, 1e-3]}, "gains": GAINS,
+        "simulation": {"rtol": 1e-10, "atol": 1e-12, "output_step": 30.0},
+        "study": {"xi_low": [-2.0, -1.0, -2.0], "xi_high": [2.0, 1.0, 2.0], "xi_dot_low": [-0.5] * 3,
+                  "xi_dot_high": [0.5] * 3, "plan_horizon": 20.0, "damped_epsilon": 1e-3, **study}})
+
+
+def test_planned_step_meets_its_accuracy_against_dop853():
+    """Final states at the chosen step are within the asked accuracy of the adaptive engine at rtol 1e-12."""
+    sc = _scenario(variants=["planned"], accuracy=1e-6)
+    study = run_study(sc, samples=6, seed=3)
+    record = study.records["planned"]
+    choice = record.simulator["step_choice"]
+    assert choice["met"] and choice["step"] >= 0.01  # a smooth plan needs no fine step
+    for i, state in enumerate(study.states):
+        data = sc.to_dict()
+        data.pop("study")
+        data.update(initial={"xi": list(state[:3]), "xi_dot": list(state[3:])}, plan={"horizon": 20.0})
+        data["simulation"].update(rtol=1e-12, atol=1e-14)
+        single = labc.simulate(labc.scenario_from_dict(data), engine="python")
+        truth = np.array([single[name][-1] for name in STATES])
+        assert record.status[i] == single.status.value == "completed"
+        relative = np.max(np.abs(record.final_state[i] - truth)) / np.max(np.abs(state))
+        # the estimate is made on pilot members and is an estimate: allow it a factor of 3
+        assert relative <= 3 * choice["accuracy"], (i, relative)
+
+
+def test_damped_step_keeps_every_status_of_a_finer_step():
+    """A step too coarse for the damped law's spikes of u2 changes statuses; the chosen one changes none."""
+    sc = labc.load_scenario("study-positioning")  # 150 s: the damped members settle (at 30 s they are still
+    settings = study_settings(sc)                   # in their spikes, and no step of the ladder meets 1e-6)
+    states = sample_initial_states(settings, 48, seed=0)
+    loop = variant_loop(sc, settings, "damped", states)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    options = batch_options(sc, settings)
+    choice = choose_step(loop, x0, (0.0, sc.duration), options, 1e-6, engine="compiled", members=48)
+    assert choice["met"]
+    coarsest = choice["trials"][0]
+    assert coarsest["step"] > choice["step"] and coarsest["status_changes"] > 0  # the case the test is about
+    from dataclasses import replace
+
+    chosen = run_batch(loop, x0, (0.0, sc.duration), replace(options, step=choice["step"]), engine="compiled")
+    finer = run_batch(loop, x0, (0.0, sc.duration), replace(options, step=choice["step"] / 4), engine="compiled")
+    assert list(chosen.status) == list(finer.status)
+    done = chosen.status == "completed"
+    relative = np.max(np.abs(chosen.final_state[done] - finer.final_state[done]), axis=1) \
+        / np.max(np.abs(x0[done]), axis=1)
+    assert np.max(relative) <= 3e-6
+
+
+def test_fixed_step_is_kept_and_reported():
+    sc = _scenario(variants=["paper", "planned"], step=0.02)
+    study = run_study(sc, samples=3, seed=0)
+    assert [study.step(v) for v in ("paper", "planned")] == [0.02, 0.02]
+    assert all("step_choice" not in r.simulator for r in study.records.values())
+
+
+@pytest.mark.parametrize("key, value, fix", [("step", "fast", '"auto"'), ("accuracy", 0.0, "> 0"),
+                                             ("step", -0.1, "> 0")])
+def test_bad_step_settings_are_one_line_errors(key, value, fix):
+    with pytest.raises(ScenarioError) as err:
+        run_study(_scenario(**{key: value}), samples=2)
+    message = str(err.value)
+    assert f"study.{key}" in message and fix in message and "\n" not in message
