@@ -35,7 +35,7 @@ import numpy as np
 
 from labc.analysis.crossings import EPS, ERROR_FACTOR
 from labc.controllers.base import Controller, Evaluation, SingularityInfo, register_controller
-from labc.controllers.labc_core import labc_core, second_input_core
+from labc.controllers.labc_core import backward_differences_core, labc_core, second_input_core
 
 GAIN_NAMES: tuple[str, ...] = ("k10", "k11", "k20", "k21", "k30", "k31")
 
@@ -384,9 +384,7 @@ class LabcController(Controller):
             zd, zdd = sv.xi2_ez_dot, sv.xi2_ez_ddot
         else:
             count, z1, z2 = memory if memory is not None else (0, 0.0, 0.0)
-            T0 = self.sample_time
-            zd = (z - z1) / T0 if count >= 1 else np.zeros_like(z)
-            zdd = (z - 2 * z1 + z2) / T0**2 if count >= 2 else np.zeros_like(z)
+            zd, zdd = backward_differences_core(z, z1, z2, count, self.sample_time)
             memory = (min(count + 1, 2), z, z1)
         u2 = second_input(x, z, zd, zdd, self.gains, self.law.u2_max)
         u = np.stack(np.broadcast_arrays(sv.u1, u2), axis=-1)

@@ -91,3 +91,27 @@ def second_input_core(x1, x4, z, zd, zdd, k20, k21, u2_max):
     """u2 of eq. (16), ``xi2_ez'' + k21 (xi2_ez' - xi2') + k20 (xi2_ez - xi2)``, clipped to ``u2_max``."""
     u2 = zdd + k21 * (zd - x4) + k20 * (z - x1)
     return np.minimum(np.maximum(u2, -u2_max), u2_max)
+
+
+def backward_differences_core(z, z1, z2, count, T0):
+    """xi2_ez' and xi2_ez'' of a digital controller: backward differences of its xi2_ez samples.
+
+    Parameters
+    ----------
+    z, z1, z2 : float or ndarray
+        xi2_ez at this sample and the two before it.
+    count : int
+        How many past samples the controller has (0, 1, or 2 and more).
+    T0 : float
+        The sample time.
+
+    Returns
+    -------
+    tuple
+        ``(zd, zdd)``: (z - z1) / T0 and (z - 2 z1 + z2) / T0^2, each 0 until enough past
+        samples exist (the start-up of a discrete derivative block). T0^2 is written
+        ``T0 * T0``: NumPy's and Numba's ``**`` round differently in the last bit.
+    """
+    zd = (z - z1) / T0 if count >= 1 else 0.0
+    zdd = (z - 2 * z1 + z2) / (T0 * T0) if count >= 2 else 0.0
+    return zd, zdd

@@ -40,6 +40,20 @@ CHAINED_STATE_NAMES: tuple[str, ...] = ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot
 CHAINED_INPUT_NAMES: tuple[str, ...] = ("u1", "u2")
 
 
+def rk4_stage_core(x, a, k):
+    """The state of a classical Runge-Kutta stage, ``x + a k`` (:meth:`Plant.hold_step`).
+
+    Arithmetic only: NumPy applies it to state arrays, Numba compiles it for one component
+    (the compiled sampled engine's hold of a machine): one implementation of the sub-step.
+    """
+    return x + a * k
+
+
+def rk4_update_core(x, dt, k1, k2, k3, k4):
+    """The state after one classical Runge-Kutta step of length ``dt`` from its four slopes (as above)."""
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
 class Plant(ABC):
     """Base class of plants. See the module docstring for the contract.
 
@@ -122,10 +136,10 @@ class Plant(ABC):
         for k in range(n):
             s = t + k * dt
             k1 = self.rhs(s, x, u)
-            k2 = self.rhs(s + dt / 2, x + dt / 2 * k1, u)
-            k3 = self.rhs(s + dt / 2, x + dt / 2 * k2, u)
-            k4 = self.rhs(s + dt, x + dt * k3, u)
-            x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            k2 = self.rhs(s + dt / 2, rk4_stage_core(x, dt / 2, k1), u)
+            k3 = self.rhs(s + dt / 2, rk4_stage_core(x, dt / 2, k2), u)
+            k4 = self.rhs(s + dt, rk4_stage_core(x, dt, k3), u)
+            x = rk4_update_core(x, dt, k1, k2, k3, k4)
         return x
 
     # -- chained coordinates -------------------------------------------------------------

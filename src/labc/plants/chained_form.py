@@ -69,16 +69,34 @@ def zero_order_hold_step(state: np.ndarray, u1: np.ndarray, u2: np.ndarray, h: f
         State at the end of the interval.
     """
     x = np.asarray(state, dtype=float)
-    xi1, xi2, xi3, v1, v2, v3 = (x[..., i] for i in range(6))
-    h2, h3, h4 = h * h, h**3, h**4
     out = np.empty(np.broadcast_shapes(x.shape, np.shape(u1) + (6,)))
-    out[..., 0] = xi1 + v1 * h + u1 * h2 / 2
-    out[..., 1] = xi2 + v2 * h + u2 * h2 / 2
-    out[..., 2] = xi3 + v3 * h + u1 * (xi2 * h2 / 2 + v2 * h3 / 6 + u2 * h4 / 24)
-    out[..., 3] = v1 + u1 * h
-    out[..., 4] = v2 + u2 * h
-    out[..., 5] = v3 + u1 * (xi2 * h + v2 * h2 / 2 + u2 * h3 / 6)
+    flow = zero_order_hold_core(*(x[..., i] for i in range(6)), u1, u2, h)
+    for i in range(6):
+        out[..., i] = flow[i]
     return out
+
+
+def zero_order_hold_core(xi1, xi2, xi3, v1, v2, v3, u1, u2, h):
+    """The exact zero-order-hold flow of :func:`zero_order_hold_step` on the state's six components.
+
+    Arithmetic only, so NumPy applies it to arrays and Numba compiles it for scalars (the
+    compiled sampled engine, :mod:`labc.compiled.sampled`): one implementation of the flow.
+    The powers of ``h`` are products, not ``**``: NumPy and Numba round ``h**3`` differently.
+
+    Returns
+    -------
+    tuple
+        The six components at the end of the interval.
+    """
+    h2 = h * h
+    h3 = h2 * h
+    h4 = h2 * h2
+    return (xi1 + v1 * h + u1 * h2 / 2,
+            xi2 + v2 * h + u2 * h2 / 2,
+            xi3 + v3 * h + u1 * (xi2 * h2 / 2 + v2 * h3 / 6 + u2 * h4 / 24),
+            v1 + u1 * h,
+            v2 + u2 * h,
+            v3 + u1 * (xi2 * h + v2 * h2 / 2 + u2 * h3 / 6))
 
 
 @register_plant

@@ -246,7 +246,13 @@ def sample_zeros(t: np.ndarray, den: np.ndarray, num: np.ndarray, num_err: np.nd
 
 def rounding(values: np.ndarray) -> np.ndarray:
     """Rounding level of computed values (100 eps times their magnitude)."""
-    return 100.0 * EPS * np.abs(np.asarray(values, dtype=float))
+    return rounding_core(np.asarray(values, dtype=float))
+
+
+def rounding_core(value):
+    """:func:`rounding` as arithmetic only: NumPy applies it to arrays, Numba compiles it for a number
+    (the compiled sampled engine asks with it whether a denominator sample is definitely non-zero)."""
+    return 100.0 * EPS * np.abs(value)
 
 
 __all__ = ["DIVERGENCE_BOUND", "RunRecord", "divergence_stop", "first_bad", "runaway", "judge", "judge_ahead", "judge_many", "sample_zeros",
