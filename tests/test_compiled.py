@@ -254,10 +254,15 @@ def test_the_default_engine_says_what_ran_and_why():
     rk = labc.simulate(sc, method="RK45")
     assert rk.metadata["simulator"]["engine"] == "python"
     assert "DOP853, not RK45" in rk.metadata["simulator"]["engine_fallback"]
-    sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"))
-    assert sampled.metadata["simulator"]["engine"] == "python"
-    assert "sampled run runs on the python engine" in sampled.metadata["simulator"]["engine_fallback"]
-    assert not any("engine" in n for n in sampled.notes)  # the only engine for it: no note by default
+    sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"))  # the compiled sampled engine
+    assert sampled.metadata["simulator"]["engine"] == "compiled"
+    assert sampled.metadata["simulator"]["engine_fallback"] is None
+    own_sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"), controller=LinearStabiliser())
+    assert own_sampled.metadata["simulator"]["engine"] == "python"
+    assert own_sampled.metadata["simulator"]["engine_fallback"] == (
+        "the compiled sampled engine cannot run this loop (controller 'linear-test' has no compiled sampled kernel "
+        "(the LABC law has))")
+    assert not any("engine" in n for n in own_sampled.notes)  # a sampled fallback: a note only when asked
     checked = labc.simulate(sc, engine="python")
     assert checked.metadata["simulator"]["engine_requested"] == "python"
     assert checked.metadata["simulator"]["engine_fallback"] is None
@@ -285,9 +290,11 @@ def test_what_the_compiled_engine_cannot_run_runs_on_the_python_engine():
     assert res.status == "completed" and res.metadata["simulator"]["engine"] == "python"
     assert any("compiled engine cannot run this loop (controller 'linear-test' has no compiled kernel)" in n
                for n in res.notes)
-    sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"), engine="compiled")
-    assert sampled.metadata["simulator"]["engine"] == "python" and "sampled run ran on the python engine" in \
-        " ".join(sampled.notes)
+    sampled = labc.simulate(labc.load_scenario("paper-positioning-sampled"), controller=LinearStabiliser(),
+                            engine="compiled")
+    assert sampled.metadata["simulator"]["engine"] == "python" and any(
+        "compiled sampled engine cannot run this loop" in n and n.endswith("it ran on the python engine")
+        for n in sampled.notes)
     rk = labc.simulate(sc, engine="compiled", method="RK45")
     assert rk.metadata["simulator"]["engine"] == "python"
     with pytest.raises(labc.ScenarioError, match="engine: 'fast'; use 'auto', 'python' or 'compiled'"):

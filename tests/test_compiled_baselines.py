@@ -102,4 +102,4 @@ def test_what_the_baseline_kernels_do_not_cover_runs_on_the_python_engine():
         limited.metadata["simulator"]["engine_fallback"]
     sampled = labc.simulate(_with("claims-pe-exciting", "flatness", duration=5.0).with_simulation(sample_time=0.01))
     assert sampled.metadata["simulator"]["engine"] == "python"
-    assert "sampled run runs on the python engine" in sampled.metadata["simulator"]["engine_fallback"]
+    assert "controller 'flatness' has no compiled sampled kernel" in sampled.metadata["simulator"]["engine_fallback"]

@@ -162,15 +162,24 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
     span = (0.0, scenario.duration)
     fallback = None  # why the python engine ran although another one could have been used
     if sim.sampled:
-        if engine != "python":
-            fallback = "the compiled engine runs continuous loops; a sampled run runs on the python engine"
-        if engine == "compiled":  # asked for explicitly: say so among the notes too
-            notes.append("the compiled engine runs continuous loops: this sampled run ran on the python engine")
         if times is not None:
             raise ScenarioError("times: the sampled simulator outputs one row per sample; leave times out "
                                 "or drop simulation.sample_time")
-        record = run_sampled(loop, x0, span, SampledOptions(sim.sample_time, sim.on_singularity, sim.output_step,
-                                                            sim.divergence_bound), progress)
+        sampled_options = SampledOptions(sim.sample_time, sim.on_singularity, sim.output_step, sim.divergence_bound)
+        record = None
+        if engine != "python":
+            from labc.compiled.programs import NotCompilable
+
+            try:
+                from labc.compiled.sampled import run_compiled_sampled
+
+                record = run_compiled_sampled(loop, x0, span, sampled_options, progress)
+            except NotCompilable as exc:
+                fallback = f"the compiled sampled engine cannot run this loop ({exc})"
+                if engine == "compiled":  # asked for explicitly: say so among the notes too
+                    notes.append(f"{fallback}: it ran on the python engine")
+        if record is None:
+            record = run_sampled(loop, x0, span, sampled_options, progress)
     else:
         if times is not None:
             times = np.asarray(times, dtype=float).ravel()
