@@ -181,6 +181,7 @@ def run_compiled_sampled(
     chunk = run.every if progress is not None else SAMPLES_PER_CALL
     t, X, U = run.t, run.X, run.U
     first = True
+    reporting = None
     try:
         while si[I_K] < run.n:
             k = int(si[I_K])
@@ -205,9 +206,11 @@ def run_compiled_sampled(
                 run.left_region(k, LoopStep(u=U[k].copy(), evaluation=_evaluation(U[k], run, k)))
                 break
             if progress is not None and (int(si[I_K]) - 1) % run.every == 0:
-                progress(float(t[int(si[I_K]) - 1]))
+                reporting = int(si[I_K]) - 1  # as the python engine: a Ctrl-C while reporting k keeps 0..k-1
+                progress(float(t[reporting]))
+                reporting = None
     except KeyboardInterrupt:
-        run.interrupted(int(si[I_K]))
+        run.interrupted(int(si[I_K]) if reporting is None else reporting)
     return run.record(simulator)
 
 
