@@ -3,6 +3,7 @@
 Run:  python benchmarks/bench_engines.py [--repeats 7] [--plot docs/images/performance-tolerance.png]
       python benchmarks/bench_engines.py --quick          # under a minute once Numba's cache is warm
       python benchmarks/bench_engines.py --machines       # the machines only, with their first compile
+      python benchmarks/bench_engines.py --sampled        # the sampled (digital) runs only
 
 Prints medians of CPU time (after one warm-up run each; the engines take turns within every
 repeat, so that the load of other processes falls on all of them alike) and their ratios for:
@@ -20,8 +21,9 @@ engine, cross-checked against ``solve_ivp`` at the same tolerance); the work-pre
 element on a batch); the NumPy RK4 batch engine on 1000 initial states of
 ``study-positioning`` per variant, and ``run_study``; the compile time of a fresh process
 (cold and warm cache); the shipped machine scenarios ppr-path and hovercraft-park on the
-python and compiled engines, and their first compile (``--machines``: only these); and the
-peak memory of this process. ``--json PATH`` writes every figure as JSON.
+python and compiled engines, and their first compile (``--machines``: only these); the
+sampled runs (``paper-positioning-sampled``, its noisy variant and ppr-park sampled) on the
+python and compiled sampled engines (``--sampled``: only these); and the peak memory of this process. ``--json PATH`` writes every figure as JSON.
 """
 
 from __future__ import annotations
@@ -336,6 +338,49 @@ def print_machines(rows: list[dict], compile_s: dict[str, float] | None) -> None
               f"{compile_s['warm']:.2f} s from the disk cache")
 
 
+# --- the sampled (digital) runs ---------------------------------------------------------------
+
+SAMPLED_REPEATS = 7
+
+
+def sampled_cases() -> dict[str, Any]:
+    """The sampled runs timed: the shipped paper-positioning-sampled, with measurement noise, and a machine."""
+    base = labc.load_scenario("paper-positioning-sampled")
+    data = base.to_dict()
+    noisy = labc.scenario_from_dict({**data, "noise": {"xi": [1e-6, 1e-6, 1e-7], "seed": 1}})
+    ppr = labc.load_scenario("ppr-park").with_simulation(sample_time=0.01, derivatives="backward")
+    return {"paper-positioning-sampled": base, "  with [noise] on xi (1e-6)": noisy, "ppr-park, T0 = 0.01 s": ppr}
+
+
+def sampled_figures(repeats: int = SAMPLED_REPEATS) -> list[dict]:
+    """CPU time of ``labc.simulate`` on the sampled runs, python engine against compiled (medians, taking turns).
+
+    Each row also says whether the two runs' signals are the same floats.
+    """
+    rows = []
+    for name, sc in sampled_cases().items():
+        medians, outputs = cpu_medians({"python": lambda: labc.simulate(sc, engine="python"),
+                                        "compiled": lambda: labc.simulate(sc, engine="compiled")}, repeats)
+        py, comp = outputs["python"], outputs["compiled"]
+        if comp.metadata["simulator"]["engine"] != "compiled":
+            raise RuntimeError(f"{name}: ran on {comp.metadata['simulator']['engine']}: {comp.notes}")
+        same = all(np.array_equal(py[n], comp[n], equal_nan=True) for n in py.signals)
+        rows.append({"scenario": name.strip(), "samples": len(py.t), "status": str(py.status),
+                     "python_s": medians["python"], "compiled_s": medians["compiled"],
+                     "speedup": medians["python"] / medians["compiled"], "bit_for_bit": same})
+    return rows
+
+
+def print_sampled(rows: list[dict], repeats: int = SAMPLED_REPEATS) -> None:
+    """The sampled table: python engine and compiled sampled engine side by side."""
+    print(f"\nsampled runs: labc.simulate, CPU ms, median of {repeats} after warm-up")
+    print(f"{'scenario':28s} {'samples':>8s} {'status':>10s} {'python ms':>10s} {'compiled ms':>12s} "
+          f"{'x python':>9s} {'same floats':>12s}")
+    for r in rows:
+        print(f"{r['scenario']:28s} {r['samples']:8d} {r['status']:>10s} {r['python_s'] * 1e3:10.1f} "
+              f"{r['compiled_s'] * 1e3:12.2f} {r['speedup']:9.0f} {'yes' if r['bit_for_bit'] else 'no':>12s}")
+
+
 # --- the batch engine and the study -----------------------------------------------------------
 
 def supported_engines(func: Callable[..., Any], default: Sequence[str] = ("python", "compiled")) -> tuple[str, ...]:
@@ -524,7 +569,21 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--json", type=Path, default=None, help="write every figure here as JSON")
     parser.add_argument("--machines", action="store_true", help="only the machine runs (ppr-path, hovercraft-park: "
                         "python engine against compiled) and, unless --quick, their first compile")
+    parser.add_argument("--sampled", action="store_true", help="only the sampled runs (paper-positioning-sampled, "
+                        "with noise, ppr-park sampled: python engine against compiled)")
     args = parser.parse_args(argv)
+    if args.sampled:
+        info = machine()
+        print(f"{info['cpu']}, {info['cores']} cores; Python {info['python']}, NumPy {info['numpy']}, "
+              f"Numba {info['numba']}; load average {info['load_average'][0]:.2f}")
+        repeats = args.repeats or (3 if args.quick else SAMPLED_REPEATS)
+        rows = sampled_figures(repeats)
+        print_sampled(rows, repeats)
+        if args.json is not None:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+            args.json.write_text(json.dumps({"machine": info, "sampled": rows}, indent=1))
+            print(f"wrote {args.json}")
+        return
     if args.machines:
         info = machine()
         print(f"{info['cpu']}, {info['cores']} cores; Python {info['python']}, NumPy {info['numpy']}, "
@@ -597,6 +656,8 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     machine_rows = machine_figures(MACHINE_REPEATS if not args.quick else 2)
     print_machines(machine_rows, None)
+    sampled_rows = sampled_figures(SAMPLED_REPEATS if not args.quick else 2)
+    print_sampled(sampled_rows, SAMPLED_REPEATS if not args.quick else 2)
 
     per_compiled, per_numpy = law_cost(args.quick)
     print(f"\nLABC law, one evaluation (u1, u2, D, N, xi2_ez and its derivatives): compiled {per_compiled:.0f} ns, "
@@ -656,6 +717,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                                for r in tolerances],
                 "law_ns": {"compiled": per_compiled, "numpy_batch": per_numpy}, "batch": batch,
                 "machines": machine_rows,
+                "sampled": sampled_rows,
                 "compile_s": compile_s, "peak_memory_mb": {"single_runs": memory_single, "all": peak}}
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(data, indent=1))
