@@ -266,7 +266,13 @@ def _compiled_kernel(scenario: Any, name: str) -> str:
 
     variant = scenario_for(scenario, name)
     if variant.simulation.sampled:
-        return "no (a sampled run: python engine)"
+        from labc.compiled.sampled import check_sampled_compilable
+
+        try:
+            check_sampled_compilable(closed_loop(variant))
+        except NotCompilable:
+            return "no (a sampled run: python engine)"
+        return "yes (the compiled sampled engine)"
     try:
         check_compilable(closed_loop(variant), variant.simulation.method)
     except NotCompilable:

@@ -8,6 +8,8 @@ Engines (each takes a :class:`ClosedLoop`, an initial state and a time span):
   LABC, cascade, sigma and flatness laws on the chained form and the planar machines, DOP853),
   the default of :func:`simulate` where it applies;
 * :func:`run_sampled`: a digital controller, input held between samples;
+* :func:`labc.compiled.sampled.run_compiled_sampled`: the same sample loop in a Numba kernel
+  (the LABC law on the chained form and the planar machines), the default where it applies;
 * :func:`run_batch`: many initial states at once, fixed-step RK4, summaries only.
 """
 
@@ -83,9 +85,9 @@ def closed_loop(scenario: Scenario, controller: Controller | None = None, plant:
 
 
 #: Engines of :func:`simulate`: ``"auto"`` (the compiled engine where it can run the loop, else
-#: the python engine), ``"python"`` (SciPy's solvers, any plant and controller) and
-#: ``"compiled"`` (Numba kernels; the LABC, cascade, sigma and flatness laws on the chained form and the planar
-#: machines, DOP853).
+#: the python engine), ``"python"`` (SciPy's solvers and the python sample loop, any plant and
+#: controller) and ``"compiled"`` (Numba kernels; continuous: the LABC, cascade, sigma and flatness
+#: laws on the chained form and the planar machines, DOP853; sampled: the LABC law).
 ENGINES = ("auto", "python", "compiled")
 
 def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, controller: Controller | None = None,
@@ -109,10 +111,11 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
         is in chained coordinates and is mapped with ``plant.from_chained``.
     engine : str
         ``"auto"`` (default): the compiled engine (Numba kernels: the same loop, statuses and
-        zeros, the arithmetic of continuous runs compiled) wherever it can run the loop, the
-        python engine otherwise (a sampled run, a plant or controller without a kernel, a
-        method other than DOP853). ``"python"``: SciPy's solvers, to check a run against.
-        ``"compiled"``: as ``"auto"``, with a note also when a sampled run falls back. The
+        zeros, the arithmetic compiled) wherever it can run the loop, the python engine
+        otherwise (a plant or controller without a kernel, a method other than DOP853, a
+        sampled run of another law than LABC or with noise on a machine). ``"python"``:
+        SciPy's solvers and the python sample loop, to check a run against. ``"compiled"``: as
+        ``"auto"``, with a note also when a sampled run falls back. The
         simulator metadata says which engine ran (``engine``), which was asked for
         (``engine_requested``) and why the python engine ran instead (``engine_fallback``);
         a continuous loop that could not be compiled also gets a note.
