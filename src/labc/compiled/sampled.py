@@ -38,6 +38,7 @@ import numpy as np
 from labc.compiled.interrupts import deferred_interrupt
 from labc.compiled.programs import NotCompilable
 from labc.simulate.loop import ClosedLoop, LoopStep
+from labc.simulate.record import RunRecord
 from labc.simulate.sampled import SampledOptions, SampledRun
 
 #: Samples per call into the kernel without a progress callback: between calls the engine is
@@ -114,7 +115,7 @@ def run_compiled_sampled(
     t_span: tuple[float, float],
     options: SampledOptions,
     progress: Callable[[float], None] | None = None,
-) -> "RunRecord":  # noqa: F821 (labc.simulate.record.RunRecord)
+) -> RunRecord:
     """Simulate a digital controller with the compiled sampled engine (as :func:`run_sampled`).
 
     Parameters
