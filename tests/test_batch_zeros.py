@@ -117,3 +117,18 @@ def test_find_zeros_one_row_is_the_batched_analysis_of_one_member(study):
         values, noise = member.parts(t)
         scalar, scalar_noise = member.scalar_functions()
         assert _fields(zeros) == _fields(find_zeros(t, values, noise, scalar, scalar_noise, member.value))
+
+
+def test_planned_grid_kernel_gives_the_numpy_floats(study):
+    """The plan's xi1_ref'' evaluated in the grid kernel: D and its noise, float for float, as each member's own
+    NumPy evaluation (``DenominatorTrajectory.parts``) on the same grid, before and after the horizon."""
+    scenario, settings, states = study
+    loop = variant_loop(scenario, settings, "planned", states[:12])
+    x0 = loop.plant.from_chained(states[:12])
+    t = np.linspace(0.0, scenario.duration, 2001)  # past the plan's horizon of 60 s
+    trajectories = loop.controller.denominator_trajectories(loop.references, 0.0, x0, scenario.duration)
+    values, noise = trajectories.grid(np.arange(12), t)
+    for i in range(12):
+        own_values, own_noise = trajectories.member(i).parts(t)
+        assert np.array_equal(values[i], own_values) and np.array_equal(noise[i], own_noise), i
+    assert np.any(values[:, t < 60.0] != 0) and np.all(np.isfinite(values))

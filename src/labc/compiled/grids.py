@@ -103,3 +103,45 @@ def labc_denominator_grid(phi, phi_d, phi_dd, ref_dd, ref_dd_magnitude, e0, e_do
         for i in range(n):
             e, ed, _, mag_e, mag_ed = _solution_terms(k10, k11, a, b, phi[i], phi_d[i], phi_dd[i])
             out[i], out_noise[i] = _denominator_terms(rd[i], rm[i], e, ed, mag_e, mag_ed, k10, k11)
+
+
+
+@_jit
+def planned_denominator_grid(phi, phi_d, phi_dd, t, coefficients, scale, horizon, e0, e_dot0, k10, k11, values,
+                             noise):
+    """LABC's D and its rounding level for R members whose xi1_ref is a plan (a truncated polynomial).
+
+    As :func:`labc_denominator_grid`, with xi1_ref'' and its term magnitudes evaluated here instead
+    of handed in (a NumPy pass over the grid per Horner step cost more than the rest of the scan).
+    ``coefficients`` (R, m) are the members' ascending coefficients of xi1_ref'' in ``s = t / scale``
+    (``TruncatedPolynomial._ders[2]``), zero from ``horizon`` on. The Horner steps are those of :func:`labc.references.planner._horner`, so the
+    floats are ``derivative_along``'s. The grid ``t`` is ascending.
+    """
+    R, n = values.shape
+    m = coefficients.shape[1]
+    inside = 0  # the grid points before the horizon (t ascends)
+    while inside < n and t[inside] < horizon:
+        inside += 1
+    s = np.empty(inside)
+    s_abs = np.empty(inside)
+    for i in range(inside):
+        s[i] = t[i] / scale
+        s_abs[i] = np.abs(s[i])
+    rd = np.zeros(n)
+    rm = np.zeros(n)
+    for r in range(R):
+        c = coefficients[r]
+        top, top_abs = c[m - 1], np.abs(c[m - 1])
+        for i in range(inside):
+            rd[i] = top
+            rm[i] = top_abs
+        for j in range(m - 2, -1, -1):  # point by point inside, so that it vectorises
+            cj, cj_abs = c[j], np.abs(c[j])
+            for i in range(inside):
+                rd[i] = rd[i] * s[i] + cj
+                rm[i] = rm[i] * s_abs[i] + cj_abs
+        a, b = e0[r], e_dot0[r]
+        out, out_noise = values[r], noise[r]
+        for i in range(n):
+            e, ed, _, mag_e, mag_ed = _solution_terms(k10, k11, a, b, phi[i], phi_d[i], phi_dd[i])
+            out[i], out_noise[i] = _denominator_terms(rd[i], rm[i], e, ed, mag_e, mag_ed, k10, k11)

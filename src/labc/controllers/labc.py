@@ -464,6 +464,12 @@ class LabcController(Controller):
         e0 = np.asarray(r0[0] - x0[:, 0], dtype=float)  # as float(r0[0] - x0[0]) member by member
         ed0 = np.asarray(r0[1] - x0[:, 3], dtype=float)
         grid_cache: dict[str, Any] = {}
+        from labc.references.planner import TruncatedPolynomial
+
+        planned = batched and isinstance(ref1, TruncatedPolynomial) and t1 > t0
+        if planned:  # xi1_ref'' of each member, one row of ascending coefficients in t / scale
+            d2 = ref1._ders[2]
+            plan_coefficients = np.ascontiguousarray(d2.reshape(-1, d2.shape[-1]), dtype=float)
 
         def reference_terms(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             """xi1_ref'' and the magnitude of its terms, row r for member rows[r] at t[r]."""
@@ -488,12 +494,18 @@ class LabcController(Controller):
                 if not batched:
                     grid_cache["refs"] = tuple(np.ascontiguousarray(np.broadcast_to(p, t.shape)[None], dtype=float)
                                                for p in reference_terms(rows, t))
+            values, noise = np.empty((len(rows), len(t))), np.empty((len(rows), len(t)))
+            if planned:  # a plan's polynomials: evaluated in the kernel, member by member over the cores
+                from labc.compiled.grids import planned_denominator_grid
+
+                planned_denominator_grid(*grid_cache["phi"], t, plan_coefficients[rows], ref1.scale, ref1.horizon,
+                                         e0[rows], ed0[rows], g.k10, g.k11, values, noise)
+                return values, noise
             if batched:
                 r2, m2 = (np.ascontiguousarray(p, dtype=float)
                           for p in reference_terms(rows, np.broadcast_to(t, (len(rows), len(t)))))
             else:
                 r2, m2 = grid_cache["refs"]
-            values, noise = np.empty((len(rows), len(t))), np.empty((len(rows), len(t)))
             # One pass per member, the arithmetic of `combine` compiled (the same floats).
             labc_denominator_grid(*grid_cache["phi"], r2, m2, e0[rows], ed0[rows], g.k10, g.k11, values, noise)
             return values, noise

@@ -1,0 +1,85 @@
+"""Benchmark: ``run_study`` with the step chosen per variant against the old fixed step, side by side.
+
+Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
+
+Prints, for ``study-positioning`` (1000 initial states, seed 0, the compiled batch engine): the
+wall and CPU time of ``run_study`` with ``study.step = "auto"`` (the shipped setting) and with a
+fixed step of 0.01 s (the step before), in turns within each repeat, their medians and ratio,
+each variant's step and its phase times (the step choice, the batch), and where the two differ
+in outcome: the fractions converged and diverged of each variant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import labc
+from labc.analysis import study as S
+from labc.simulate import batch as B
+
+
+def _scenario(step):
+    base = labc.load_scenario("study-positioning")
+    data = base.to_dict()
+    data["study"] = {**data["study"], "step": step}
+    return labc.scenario_from_dict(data, base.source)
+
+
+def _timed_study(scenario, samples: int) -> tuple[float, float, dict, dict]:
+    """run_study's wall and CPU seconds, its table and the wall seconds of its step choices."""
+    choosing = {"s": 0.0}
+    original = B.choose_step
+
+    def timed_choice(*args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            choosing["s"] += time.perf_counter() - start
+
+    S.choose_step = timed_choice
+    try:
+        wall, cpu = time.perf_counter(), time.process_time()
+        result = S.run_study(scenario, samples=samples, seed=0)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    finally:
+        S.choose_step = original
+    table = {r["variant"]: r for r in result.table()}
+    steps = {v: result.step(v) for v in result.records}
+    return wall, cpu, {"table": table, "steps": steps}, choosing
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    cases = {"auto": _scenario("auto"), "fixed 0.01 s": _scenario(0.01)}
+    S.run_study(cases["auto"], samples=20)  # warm-up: the kernels load (or compile) once
+    times: dict[str, list[tuple[float, float, float]]] = {name: [] for name in cases}
+    outcome: dict[str, dict] = {}
+    for _ in range(args.repeats):
+        for name, sc in cases.items():
+            wall, cpu, outcome[name], choosing = _timed_study(sc, args.samples)
+            times[name].append((wall, cpu, choosing["s"]))
+    print(f"run_study(study-positioning, samples={args.samples}), compiled batch engine, median of {args.repeats}")
+    print(f"{'step':14s} {'wall s':>8s} {'CPU s':>8s} {'choosing s':>11s}   steps per variant")
+    medians = {}
+    for name in cases:
+        wall, cpu, choosing = (float(np.median([t[i] for t in times[name]])) for i in range(3))
+        medians[name] = wall
+        steps = ", ".join(f"{v} {h:g}" for v, h in outcome[name]["steps"].items())
+        print(f"{name:14s} {wall:8.2f} {cpu:8.2f} {choosing:11.2f}   {steps}")
+    print(f"wall ratio fixed / auto: {medians['fixed 0.01 s'] / medians['auto']:.2f}")
+    print(f"{'variant':8s} " + " ".join(f"{name + ' conv / div':>26s}" for name in cases))
+    for v in outcome["auto"]["table"]:
+        cells = [f"{outcome[n]['table'][v]['converged']:12.1%} / {outcome[n]['table'][v]['diverged']:6.1%}"
+                 for n in cases]
+        print(f"{v:8s} " + " ".join(f"{c:>26s}" for c in cells))
+
+
+if __name__ == "__main__":
+    main()
