@@ -403,7 +403,8 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
     bars: list = []
 
     def progress(variant: str, index: int, total: int):
-        bar = tqdm(total=total, desc=f"{variant:8s}", unit="step", file=sys.stderr, leave=True,
+        step = sc.duration / total  # the variant's RK4 step (with study.step = "auto", the one chosen for it)
+        bar = tqdm(total=total, desc=f"{variant:8s} (step {step:.3g} s)", unit="step", file=sys.stderr, leave=True,
                    disable=not sys.stderr.isatty() and os.environ.get("LABC_PROGRESS") != "1")
         bars.append(bar)
         return bar.update
