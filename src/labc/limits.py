@@ -435,7 +435,7 @@ def expression_text_problem(text: str) -> str | None:
     Returns
     -------
     str or None
-        A problem and its fix, to follow ``expression '...': `` in a message.
+        A problem and its fix, to follow ``expression '...':`` in a message.
     """
     if len(text) > MAX_EXPRESSION_LENGTH:
         return (f"text is {len(text)} characters long, more than the limit of {MAX_EXPRESSION_LENGTH} "

@@ -20,17 +20,17 @@ Three families of runs over one nominal machine scenario, each run through
     the noise-free run of the same sampled controller: the reference of this family, since
     sampling alone changes a run.
 (c) **force limits** (``[limits]`` on the machine's inputs): each input saturated at a
-    fraction of its own peak |F| in the nominal run, each input alone and all together.
+    fraction of its own peak abs(F) in the nominal run, each input alone and all together.
 
 The nominal run is the scenario without the keys the families set (its own
 ``[plant.model_error]``, ``[noise]`` and limits on the machine's inputs are dropped, and a
 note says so); it is the reference row. Each row: the status (``left_region`` when the
 machine left the region of its chained-form map, ``diverged``, ``singular``, ...), when the
-run ended, the final |e1|, |e2|, |e3|, their largest (``final_target_error``) and
+run ended, the final abs(e1), abs(e2), abs(e3), their largest (``final_target_error``) and
 ``converged`` of the run summary, the IAE of e1..e3
 (:func:`labc.analysis.metrics.integral_metrics`, over the simulated part: a run that
-stopped early has smaller integrals, its status says so), the peak |F| of each input (the
-forces the machine received, after any limit) and the peak |theta|.
+stopped early has smaller integrals, its status says so), the peak abs(F) of each input (the
+forces the machine received, after any limit) and the peak abs(theta).
 
 The chained form itself has no physical parameters to mismatch and no forces: it is
 refused (its noise and input limits are ``[noise] xi`` and ``[limits] u1``, ``u2`` of
@@ -60,7 +60,7 @@ MODEL_PARAMETERS: dict[str, tuple[str, ...]] = {"ppr": ("m3", "I3", "l"), "hover
 MODEL_ERRORS: tuple[float, ...] = (-0.2, -0.1, -0.05, 0.05, 0.1, 0.2)
 #: Default noise standard deviations, m and rad on q, m/s and rad/s on q_dot (level 0 is always run).
 NOISE_LEVELS: tuple[float, ...] = (1e-4, 3e-4, 1e-3, 3e-3, 1e-2)
-#: Default force limits as fractions of each input's peak |F| in the nominal run.
+#: Default force limits as fractions of each input's peak abs(F) in the nominal run.
 FORCE_FRACTIONS: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1)
 #: Seed of the noise when the scenario's own [noise] gives none.
 DEFAULT_SEED = 0
@@ -173,7 +173,7 @@ def columns_for(input_names: Sequence[str]) -> tuple[str, ...]:
 
 
 def robustness_row(run: RobustnessRun, columns: Sequence[str]) -> dict[str, Any]:
-    """The row of one run: its summary, the IAE of its errors and its peak |theta|."""
+    """The row of one run: its summary, the IAE of its errors and its peak abs(theta)."""
     from labc.analysis.compare import ended_at
     from labc.analysis.metrics import integral_metrics
 

@@ -50,7 +50,7 @@ key                  default   meaning
 ``q_velocity``       1         weight of the squared velocity errors (xi1', xi2', xi3')
 ``r_input``          0.1       weight of the squared input deviations from feed-forward
 ``terminal_weight``  10        multiplier of Q at the end of the horizon
-``u1_max``           none      bound |u1| <= u1_max inside the optimisation (unbounded if
+``u1_max``           none      bound abs(u1) <= u1_max inside the optimisation (unbounded if
                                absent); a scenario's ``[limits] u1`` is merged in (smaller)
 ``u2_max``           none      the same for u2
 ``max_iterations``   100       IPOPT's ``max_iter`` per sample (a count)

@@ -26,7 +26,7 @@ Then ``xi1 = O(e^{-lam t})``, ``xi3 = xi1 z`` and ``xi2`` converge exponentially
 discontinuous at xi1 = 0). A run that starts at xi1 = 0, or whose xi1 would cross zero,
 is singular (the signal ``sigma_xi1``, with ``sigma_xi3`` as numerator). Near the end the
 ratio xi3 / xi1 of two vanishing numbers magnifies the integration error of xi3 by
-1 / |xi1|: the run's tolerances bound how long the law can be followed (in the positioning
+1 / abs(xi1): the run's tolerances bound how long the law can be followed (in the positioning
 sample of ``docs/claims.md`` 2 % of the runs diverge so, and 9 % are singular where xi1
 crosses zero).
 

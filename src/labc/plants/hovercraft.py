@@ -16,7 +16,7 @@ torque) has no acceleration across the heading: the lateral push of F_lat and th
 rotation it causes cancel there (P is the centre of percussion of the lateral thruster).
 With P the chained form of :mod:`labc.plants.planar` follows:
 xi1 = x + lam (cos theta - 1), xi2 = tan theta, xi3 = y + lam sin theta, for
-|theta| < pi/2. Positioning parks the hovercraft at the origin with heading 0.
+abs(theta) < pi/2. Positioning parks the hovercraft at the origin with heading 0.
 
 Reference: Fantoni, Lozano, Mazenc, Pettersen, "Stabilization of a nonlinear
 underactuated hovercraft", Int. J. Robust Nonlinear Control 10, 2000 (the model without
@@ -49,7 +49,7 @@ class Hovercraft(PlanarMachine):
         0 (default): the body turns under a torque, inputs ``(F, tau)``. d > 0: under a
         lateral force at d metres behind the centre of mass, inputs ``(F, F_lat)``.
     theta_max : float
-        Largest |theta| a run may reach, rad (below pi/2).
+        Largest abs(theta) a run may reach, rad (below pi/2).
     """
 
     kind = "hovercraft"
@@ -68,7 +68,7 @@ class Hovercraft(PlanarMachine):
         self.point_name = "centre of percussion" if self.d > 0 else "centre of mass"
 
     def kinetic_energy(self, x: np.ndarray) -> np.ndarray:
-        """T = m |(x', y')|^2 / 2 + J theta'^2 / 2, J."""
+        """T = m (x'^2 + y'^2) / 2 + J theta'^2 / 2, J."""
         x = np.asarray(x, dtype=float)
         return 0.5 * self.m * (x[..., 3] ** 2 + x[..., 4] ** 2) + 0.5 * self.J * x[..., 5] ** 2
 

@@ -9,7 +9,7 @@ The lateral acceleration of P vanishing is the second-order nonholonomic constra
     xi1 = x + lam (cos theta - 1),   xi2 = tan theta,   xi3 = y + lam sin theta
 
 turns it into xi3'' = xi2 xi1'', the chained form, with u1 = xi1'' and u2 = xi2''. The
-origin xi = 0 is the machine at x = y = theta = 0. The map holds for |theta| < pi/2;
+origin xi = 0 is the machine at x = y = theta = 0. The map holds for abs(theta) < pi/2;
 xi2 grows without bound as theta approaches pi/2, where the heading is perpendicular
 to the xi1 axis.
 
@@ -32,7 +32,7 @@ from labc.plants.planar_core import (accelerations_from_chained_core, chained_fr
 
 #: The physical state of a planar machine, in array order.
 PLANAR_STATE_NAMES: tuple[str, ...] = ("x", "y", "theta", "x_dot", "y_dot", "theta_dot")
-#: Default largest |theta| a run may reach, radians: the map's limit is pi/2.
+#: Default largest abs(theta) a run may reach, radians: the map's limit is pi/2.
 DEFAULT_THETA_MAX = 1.5
 
 
@@ -61,7 +61,7 @@ class PlanarMachine(Plant):
     lam : float
         Distance from ``(x, y)`` to the point P whose coordinates are xi1 + lam and xi3, m.
     theta_max : float
-        Largest |theta| a run may reach (radians, below pi/2): a run that gets there stops
+        Largest abs(theta) a run may reach (radians, below pi/2): a run that gets there stops
         with status ``left_region``.
     point_name : str
         What P is, for messages and figures.
@@ -108,7 +108,7 @@ class PlanarMachine(Plant):
         return _stack(to_chained_core(*_split(x), self.lam))
 
     def from_chained(self, xi: np.ndarray) -> np.ndarray:
-        """The machine state of a chained state (|theta| < pi/2): the inverse of :meth:`to_chained`."""
+        """The machine state of a chained state (abs(theta) < pi/2): the inverse of :meth:`to_chained`."""
         return _stack(from_chained_core(*_split(xi), self.lam))
 
     def accelerations_from_chained(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -128,7 +128,7 @@ class PlanarMachine(Plant):
         return _stack(chained_from_accelerations_core(x[..., 2], x[..., 5], acc[..., 0], acc[..., 2], self.lam))
 
     def inputs_from_chained(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The machine's inputs that produce the chained inputs ``v`` (exact; |theta| < pi/2)."""
+        """The machine's inputs that produce the chained inputs ``v`` (exact; abs(theta) < pi/2)."""
         return self.forces(x, self.accelerations_from_chained(x, v))
 
     def inputs_to_chained(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -159,7 +159,7 @@ class PlanarMachine(Plant):
         return f"|theta| < theta_max = {self.theta_max:g} rad (the map xi2 = tan theta holds for |theta| < pi/2)"
 
     def validity_margin(self, x: np.ndarray) -> np.ndarray:
-        """theta_max - |theta|: positive while the machine is where its map holds."""
+        """theta_max - abs(theta): positive while the machine is where its map holds."""
         return validity_margin_core(np.asarray(x, dtype=float)[..., 2], self.theta_max)
 
     def left_region_message(self, t: float, x: np.ndarray) -> str:

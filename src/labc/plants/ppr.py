@@ -56,7 +56,7 @@ class PPRManipulator(PlanarMachine):
     l : float
         Distance from the passive joint to the link's centre of mass, m.
     theta_max : float
-        Largest |theta| a run may reach, rad (below pi/2).
+        Largest abs(theta) a run may reach, rad (below pi/2).
 
     Notes
     -----

@@ -30,11 +30,11 @@ from .base import MAX_ORDER, Reference, _check_order
 from ._lazy import sympy
 from .expression import time_symbol
 
-#: Relative regularisation of the planned sacrificed variable: eps = this * max |xi1_ref''|.
+#: Relative regularisation of the planned sacrificed variable: eps = this * max abs(xi1_ref'').
 PLAN_EPSILON_FRACTION = 0.3
 #: Floor of the suggested regularisation (a plan that does not move at all).
 MIN_EPSILON = 1e-12
-#: Excursion amplitudes tried, in units of sqrt(|xi3(0)| + T |xi3'(0)|).
+#: Excursion amplitudes tried, in units of sqrt(abs(xi3(0)) + T abs(xi3'(0))).
 EXCURSION_FACTORS = (0.0, 0.25, -0.25, 0.5, -0.5, 1.0, -1.0, 2.0, -2.0)
 
 
