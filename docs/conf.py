@@ -45,7 +45,6 @@ exclude_patterns = ["_build", "_ext", "sg_execution_times.rst", "auto_examples/s
 # -- MyST: the Markdown pages as GitHub shows them ---------------------------------------------
 # Links like [cli.md](cli.md#the-engine) need the GitHub-style slugs of headings.
 myst_heading_anchors = 4
-myst_enable_extensions = ["dollarmath"]
 
 # -- autodoc and numpydoc ------------------------------------------------------------------------
 autodoc_default_options = {"member-order": "bysource"}  # each automodule says :members: or :no-members:

@@ -16,8 +16,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-#: Files embedded so far, per example source file.
-_SEEN: dict[str, set[Path]] = {}
+#: Key of the set of files embedded so far, kept in the namespace of the example's run (one set per run).
+_SEEN = "__labc_gallery_embedded__"
 
 
 def _pngs(value: Any) -> list[Path]:
@@ -34,7 +34,7 @@ def file_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[str,
     block : tuple
         The code block (sphinx-gallery's ``Block``; not used).
     block_vars : dict
-        sphinx-gallery's block variables: ``example_globals``, ``image_path_iterator``, ``src_file``.
+        sphinx-gallery's block variables: ``example_globals``, ``image_path_iterator``.
     gallery_conf : dict
         sphinx-gallery's configuration (``src_dir``).
 
@@ -45,9 +45,10 @@ def file_scraper(block: Any, block_vars: dict[str, Any], gallery_conf: dict[str,
     """
     from sphinx_gallery.scrapers import figure_rst
 
-    seen = _SEEN.setdefault(str(block_vars["src_file"]), set())
+    namespace = block_vars["example_globals"]
+    seen = namespace.setdefault(_SEEN, set())
     images = []
-    for value in list(block_vars["example_globals"].values()):
+    for value in list(namespace.values()):
         for path in _pngs(value):
             path = path.resolve()
             if path in seen or not path.is_file():
