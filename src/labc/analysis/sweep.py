@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import copy
 import math
-import multiprocessing
 import os
-import signal
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -35,6 +33,10 @@ from labc import limits
 from labc.controllers import GAIN_NAMES
 from labc.errors import LabcError, ScenarioError
 from labc.outcome import EXIT_CODES, Status
+from labc.pool import default_workers, items_per_task
+from labc.pool import init_worker as _init_worker
+from labc.pool import pool_context as _pool_context
+from labc.pool import terminate as _terminate
 from labc.scenario import Scenario, _did_you_mean, scenario_from_dict
 
 #: Summary quantities stored for every grid point: the keys of the ``summary`` of
@@ -626,21 +628,6 @@ class SequentialExecutor:
         """Nothing to release."""
 
 
-def _init_worker() -> None:
-    """In a pool process: Ctrl-C is the parent's to handle (it ends the pool)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _pool_context() -> Any:
-    """forkserver where there is one (a clean single-threaded parent, labc imported once), else spawn."""
-    methods = multiprocessing.get_all_start_methods()
-    if "forkserver" in methods:
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["labc.analysis.sweep", "labc.simulate"])
-        return ctx
-    return multiprocessing.get_context("spawn")
-
-
 def _lost(exc: BaseException) -> str:
     text = " ".join(str(exc).split())[:160]
     return f"not run: the process running it died ({type(exc).__name__}: {text}); run the sweep again"
@@ -696,34 +683,6 @@ class LocalExecutor:
 
     def close(self) -> None:
         """Nothing to release (the pool lives as long as one :meth:`map`)."""
-
-
-def _terminate(pool: Any) -> None:
-    """End a process pool now: kill what runs, cancel what waits."""
-    terminate = getattr(pool, "terminate_workers", None)  # Python 3.14
-    if terminate is not None:
-        terminate()
-        return
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # shutdown() forgets them: read first
-    for process in processes:
-        try:
-            process.terminate()
-        except (OSError, AttributeError):
-            pass
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        try:
-            process.join(5)
-        except (OSError, AttributeError, AssertionError):
-            pass
-
-
-def default_workers() -> int:
-    """The cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return max(1, os.cpu_count() or 1)
 
 
 class DaskExecutor:
@@ -841,7 +800,7 @@ class DaskExecutor:
 def default_chunk_size(points: int, workers: int) -> int:
     """Points per task: about four tasks per worker, at most :data:`MAX_AUTO_CHUNK` points (Ctrl-C and the
     progress bar act per chunk)."""
-    return max(1, min(MAX_AUTO_CHUNK, points // (4 * max(1, workers))))
+    return items_per_task(points, workers, MAX_AUTO_CHUNK)
 
 
 @dataclass
