@@ -31,7 +31,7 @@ from labc.simulate.finish import finish_result
 from labc.simulate.loop import ClosedLoop
 from labc.simulate.record import RunRecord
 from labc.simulate.result import COLUMNS, Result
-from labc.simulate.sampled import SampledOptions, run_sampled
+from labc.simulate.sampled import SampledOptions, own_sample_time, run_sampled, run_sampled_engine
 
 #: Kept for code written against the first interface: the stop of a singular run.
 Singularity = Stop
@@ -169,20 +169,9 @@ def simulate(scenario: Scenario, times: Any = None, progress: Any = None, *, con
             raise ScenarioError("times: the sampled simulator outputs one row per sample; leave times out "
                                 "or drop simulation.sample_time")
         sampled_options = SampledOptions(sim.sample_time, sim.on_singularity, sim.output_step, sim.divergence_bound)
-        record = None
-        if engine != "python":
-            from labc.compiled.programs import NotCompilable
-
-            try:
-                from labc.compiled.sampled import run_compiled_sampled
-
-                record = run_compiled_sampled(loop, x0, span, sampled_options, progress)
-            except NotCompilable as exc:
-                fallback = f"the compiled sampled engine cannot run this loop ({exc})"
-                if engine == "compiled":  # asked for explicitly: say so among the notes too
-                    notes.append(f"{fallback}: it ran on the python engine")
-        if record is None:
-            record = run_sampled(loop, x0, span, sampled_options, progress)
+        record, fallback = run_sampled_engine(loop, x0, span, sampled_options, progress, engine)
+        if fallback is not None and engine == "compiled":  # asked for explicitly: say so among the notes too
+            notes.append(f"{fallback}: it ran on the python engine")
     else:
         if times is not None:
             times = np.asarray(times, dtype=float).ravel()
@@ -213,8 +202,8 @@ def sampled_at_own_time(scenario: Scenario, controller: Controller) -> Scenario:
     Unchanged when the scenario sets ``simulation.sample_time`` itself (a controller whose
     own sample time differs refuses it when built) or the controller is not digital.
     """
-    period = getattr(controller, "sample_time", None)
-    if controller.discrete and period is not None and scenario.simulation.sample_time is None:
+    period = own_sample_time(controller)
+    if period is not None and scenario.simulation.sample_time is None:
         return scenario.with_simulation(sample_time=period)
     return scenario
 

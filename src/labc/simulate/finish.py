@@ -17,6 +17,17 @@ from labc.simulate.record import RunRecord
 from labc.simulate.result import Result
 
 
+def record_summary(loop: ClosedLoop, record: RunRecord, tolerance: float = TOLERANCE) -> dict[str, Any]:
+    """The summary metrics of an engine's record (:func:`~labc.analysis.metrics.summary_metrics` of the rows
+    it is summarised on: every sample of a sampled run, even when fewer are output).
+
+    A single run's :class:`~labc.simulate.result.Result` and a member of a sampled batch
+    (:mod:`labc.simulate.sampled_batch`) get their metrics here.
+    """
+    rows = record.summary_signals if record.summary_signals is not None else record.signals
+    return summary_metrics(loop, rows, record.status == Status.COMPLETED, tolerance)
+
+
 def finish_result(loop: ClosedLoop, record: RunRecord, scenario: dict[str, Any], notes: Sequence[str] = (),
                   tolerance: float = TOLERANCE) -> Result:
     """Wrap an engine's record into a Result with its summary, crossings and metadata.
@@ -34,9 +45,7 @@ def finish_result(loop: ClosedLoop, record: RunRecord, scenario: dict[str, Any],
     tolerance : float
         Convergence and settling tolerance of the summary.
     """
-    completed = record.status == Status.COMPLETED
-    rows = record.summary_signals if record.summary_signals is not None else record.signals
-    summary = summary_metrics(loop, rows, completed, tolerance)
+    summary = record_summary(loop, record, tolerance)
     summary["status"] = record.status.value
     summary["t_end"] = float(record.signals["t"][-1])
     summary["samples"] = int(len(record.signals["t"]))

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from labc.analysis.crossings import Zero, stops_run
-from labc.controllers.base import Evaluation
+from labc.controllers.base import Controller, Evaluation
 from labc.errors import ScenarioError
 from labc.outcome import Status, Stop
 from labc.simulate.loop import ClosedLoop, LoopStep
@@ -82,6 +82,24 @@ def output_stride(sample_time: float, output_step: float | None) -> int:
     return m
 
 
+def own_sample_time(controller: Controller) -> float | None:
+    """The sample time a digital controller was designed for (NMPC's, a digital LABC's), None for others.
+
+    A run of it without a sample time of its own is sampled at this one
+    (:func:`labc.simulate.sampled_at_own_time`, :func:`labc.simulate.batch.run_batch`).
+    """
+    period = getattr(controller, "sample_time", None)
+    return float(period) if controller.discrete and period is not None else None
+
+
+def check_sample_time(controller: Controller, T0: float) -> None:
+    """Refuse (ScenarioError) to sample a controller at another T0 than the one it was designed for."""
+    sample_period = getattr(controller, "sample_time", None)
+    if sample_period is not None and abs(sample_period - T0) > 1e-12 * T0:
+        raise ScenarioError(f"the controller was designed for T0 = {sample_period:g} s but the engine samples "
+                            f"every {T0:g} s; use the same sample time")
+
+
 class SampledRun:
     """One sampled run's samples and its decisions, shared by the python and the compiled engine.
 
@@ -110,10 +128,7 @@ class SampledRun:
         if options.on_singularity not in SINGULARITY_ACTIONS:
             raise ScenarioError(f"simulation.on_singularity: {options.on_singularity!r}; use 'stop' or 'continue'")
         controller = loop.controller
-        sample_period = getattr(controller, "sample_time", None)
-        if sample_period is not None and abs(sample_period - T0) > 1e-12 * T0:
-            raise ScenarioError(f"the controller was designed for T0 = {sample_period:g} s but the engine samples "
-                                f"every {T0:g} s; use the same sample time")
+        check_sample_time(controller, T0)
         self.loop, self.options, self.T0 = loop, options, T0
         self.stride = output_stride(T0, options.output_step)
         self.t0 = float(t_span[0])
@@ -284,6 +299,45 @@ def run_sampled(
     except KeyboardInterrupt:
         run.interrupted(k)
     return run.record(run.simulator("python"))
+
+
+def run_sampled_engine(
+    loop: ClosedLoop,
+    x0: np.ndarray,
+    t_span: tuple[float, float],
+    options: SampledOptions,
+    progress: Callable[[float], None] | None = None,
+    engine: str = "auto",
+) -> tuple[RunRecord, str | None]:
+    """One sampled run on ``engine``: the compiled sampled engine where it can run the loop, else this one.
+
+    Parameters
+    ----------
+    loop, x0, t_span, options, progress
+        As :func:`run_sampled`.
+    engine : {"auto", "compiled", "python"}
+        ``"python"``: :func:`run_sampled`; otherwise
+        :func:`labc.compiled.sampled.run_compiled_sampled`, falling back to :func:`run_sampled`
+        for a loop it has no kernel for.
+
+    Returns
+    -------
+    record : RunRecord
+        The run.
+    fallback : str or None
+        Why the python engine ran although another was asked for (None: it was not).
+    """
+    if engine != "python":
+        from labc.compiled.programs import NotCompilable
+
+        try:
+            from labc.compiled.sampled import run_compiled_sampled
+
+            return run_compiled_sampled(loop, x0, t_span, options, progress), None
+        except NotCompilable as exc:
+            fallback = f"the compiled sampled engine cannot run this loop ({exc})"
+            return run_sampled(loop, x0, t_span, options, progress), fallback
+    return run_sampled(loop, x0, t_span, options, progress), None
 
 
 def _left_region(loop: ClosedLoop, t: float, x: np.ndarray, step: LoopStep, h: float) -> Stop:
