@@ -411,6 +411,10 @@ class NmpcController(Controller):
         self.sample_time = float(self.settings.sample_time)
         self._problem: _Problem | None = None
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without its built problem (a process of a batch's pool builds its own: it is deterministic)."""
+        return {**self.__dict__, "_problem": None}
+
     @property
     def problem(self) -> _Problem:
         """The NLP and its IPOPT solver, built on first use and kept."""

@@ -118,6 +118,17 @@ class ClosedLoop:
         return ClosedLoop(self.plant, controller if controller is not None else self.controller, references, self.task,
                           model=self.model, input_limits=limits, true_references=true_references)
 
+    def member(self, index: int) -> "ClosedLoop":
+        """The unbatched loop of batch member ``index``: its row of the controller's parameters and its references.
+
+        A loop whose parameters and references are shared by every member gives an equal
+        loop (the same controller and references). A single-run engine (the sampled one)
+        runs a member of a batch through it.
+        """
+        i = int(index)
+        return self.with_parts(self.controller.members(np.asarray(i)), self.references.member(i),
+                               self.true_references.member(i))
+
     @property
     def n_states(self) -> int:
         """Length of the loop's state: the plant's states, then the controller's."""
