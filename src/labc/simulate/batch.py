@@ -17,7 +17,7 @@ inputs past the divergence bound stop a member as ``diverged``.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -51,7 +51,24 @@ class BatchOptions:
         for, so that a member and a single run reach the same verdict.
     accuracy_members : int
         How many completed members are run again with half the step to estimate the error
-        of the final states (``simulator["accuracy"]``); 0: no check.
+        of the final states (``simulator["accuracy"]``); 0: no check. A sampled batch has
+        nothing to estimate on the chained form (its exact flow): ``simulator["accuracy"]``
+        says how the plant was advanced instead.
+    sample_time : float, sequence of float or None
+        T0, seconds: every member is a sampled (digital) run, the input held between samples
+        (:mod:`labc.simulate.sampled_batch`); one value for the batch, or one per member
+        (length B). None (default): continuous members, except for a digital controller,
+        sampled at its own ``sample_time`` (NMPC's, a digital LABC's).
+    on_singularity : str
+        Sampled batches: ``"stop"`` a member at the first zero of the denominator the law
+        cannot pass, or ``"continue"`` through it (``simulation.on_singularity``). A
+        continuous batch always stops there.
+    workers : int or None
+        Sampled batches: processes the members run on (default: the cores this process may
+        use; 1: this process, no pool). The results do not depend on it.
+    chunk_size : int or None
+        Sampled batches: members per task of the pool (default: about four tasks per worker,
+        at most :data:`labc.simulate.sampled_batch.MAX_CHUNK`). The results do not depend on it.
     """
 
     step: float = DEFAULT_BATCH_STEP
@@ -60,6 +77,10 @@ class BatchOptions:
     rtol: float = 1e-10
     atol: float = 1e-12
     accuracy_members: int = 0
+    sample_time: float | Sequence[float] | np.ndarray | None = None
+    on_singularity: str = "stop"
+    workers: int | None = None
+    chunk_size: int | None = None
 
 
 @dataclass
@@ -123,7 +144,11 @@ def run_batch(
     progress: Callable[[int], None] | None = None,
     engine: str = "python",
 ) -> BatchRecord:
-    """Integrate B closed loops with fixed-step RK4 and summarise each.
+    """Integrate B closed loops with fixed-step RK4 (or run them sampled) and summarise each.
+
+    With ``options.sample_time`` set, or a digital controller (which runs at its own sample
+    time), every member is a sampled run instead: the sampled engines of single runs,
+    members spread over a pool of processes (:func:`labc.simulate.sampled_batch.run_sampled_batch`).
 
     Parameters
     ----------
@@ -134,20 +159,34 @@ def run_batch(
     t_span : tuple of float
         ``(t0, t1)``, seconds.
     options : BatchOptions
-        Step, tolerances, bound.
+        Step, tolerances, bound; sample time and workers of a sampled batch.
     progress : callable, optional
-        Called with the number of steps done since the previous call.
+        Called with the number of steps done since the previous call (a sampled batch: the
+        samples of the members done since then, in all the sum of every member's samples).
     engine : {"python", "compiled", "auto"}
         ``"compiled"`` (or ``"auto"``, as :func:`labc.simulate` names it): the members in a Numba kernel on every core
         (:func:`labc.compiled.batch.run_batch_compiled`: the same steps, rules and metrics);
-        a loop it cannot run runs here, and ``simulator["notes"]`` says why.
+        a loop it cannot run runs here, and ``simulator["notes"]`` says why. A sampled batch:
+        each member on the compiled sampled engine where it can run the loop, as
+        :func:`labc.simulate` chooses.
 
     Returns
     -------
     BatchRecord
+
+    Raises
+    ------
+    ScenarioError
+        A sample time that is not positive, not one per member, or not the digital controller's own.
     """
     if engine not in ("auto", "python", "compiled"):
         raise ValueError(f"engine: {engine!r}; use 'auto', 'python' or 'compiled'")
+    from labc.simulate.sampled_batch import batch_sample_times, run_sampled_batch
+
+    x = checked_states(loop, initial_states, sampled=True)
+    sample_times = batch_sample_times(loop, options, len(x))
+    if sample_times is not None:
+        return run_sampled_batch(loop, x, t_span, options, sample_times, progress, engine)
     record = _run_batch(loop, initial_states, t_span, options, progress, engine)
     if options.accuracy_members > 0 and not np.any(record.status == Status.INTERRUPTED.value):
         record.simulator["accuracy"] = _step_halving(loop, np.asarray(initial_states, dtype=float), t_span, options,
@@ -220,6 +259,9 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
     """
     if not accuracy > 0:
         raise ValueError(f"accuracy: {accuracy!r} must be > 0")
+    if options.sample_time is not None:
+        raise ScenarioError("BatchOptions.sample_time: a sampled batch has no RK4 step to choose; leave out "
+                            "choose_step (its sampled runs are exact on the chained form)")
     x0 = checked_states(loop, initial_states)
     span = float(t_span[1]) - float(t_span[0])
     steps = [h for h in ladder if max_steps is None or span / h <= max_steps] or [max(ladder)]
@@ -277,12 +319,16 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
     return out
 
 
-def checked_states(loop: ClosedLoop, initial_states: np.ndarray) -> np.ndarray:
-    """The initial states as a float array of shape (B, n_states) (ValueError naming the shape otherwise)."""
-    if loop.controller.discrete:
+def checked_states(loop: ClosedLoop, initial_states: np.ndarray, sampled: bool = False) -> np.ndarray:
+    """The initial states as a float array of shape (B, n_states) (ValueError naming the shape otherwise).
+
+    Unless the members are to be ``sampled``, a digital controller is refused (ScenarioError):
+    the RK4 steps integrate continuous loops only.
+    """
+    if loop.controller.discrete and not sampled:
         raise ScenarioError(f"controller {loop.controller.name!r} is digital (it keeps memory between samples): the "
-                            "batch engine integrates continuous loops; run its members with labc.simulate and "
-                            "simulation.sample_time")
+                            "RK4 batch integrates continuous loops; run_batch runs its members sampled "
+                            "(BatchOptions.sample_time, or the controller's own)")
     x = np.array(initial_states, dtype=float)
     if x.ndim != 2 or x.shape[1] != loop.n_states:
         raise ValueError(f"initial_states: expected shape (B, {loop.n_states}), got {x.shape}")
