@@ -12,7 +12,7 @@ the rules written next to it (never written by hand):
 (b) **Positioning** (the paper's sec 3.2). Every controller from the paper's initial state
     (``paper-positioning``) and from a sample of the initial states of
     ``study-positioning``'s ``[study]`` box (the batch engine; NMPC, a digital controller,
-    one run after another on a smaller sample).
+    a sampled batch on a smaller sample).
 (c) **Computational load.** The mean wall time of one control evaluation of each
     controller (from (a)), and LABC's whole run on the compiled and the python engine.
 (d) **Robustness** (the paper claims none; measured because users ask): measurement
@@ -54,7 +54,7 @@ class ClaimsSettings:
     samples : int
         Initial states of the positioning sample (batch engine).
     nmpc_samples : int
-        Of those, how many NMPC runs (one after another; about 2 s each).
+        Of those, how many NMPC runs (a sampled batch over the cores; about 2 s of CPU each).
     seed : int
         Seed of the sample and of the measurement noise.
     noise_std : float
@@ -192,29 +192,25 @@ def positioning(settings: ClaimsSettings, progress: Callable[[str], None]) -> tu
         loop = closed_loop(variant)
         progress(f"(b) {name}: {settings.samples if not loop.controller.discrete else settings.nmpc_samples} "
                  "sampled initial states")
-        if loop.controller.discrete:  # NMPC: one run after another
+        span = (0.0, variant.duration)
+        if loop.controller.discrete:  # NMPC: a sampled batch at its own sample time, on a smaller sample
             picked = states[:settings.nmpc_samples]
-            outcomes = []
-            for x in picked:
-                data = variant.to_dict()
-                data["initial"] = {"xi": list(x[:3]), "xi_dot": list(x[3:])}
-                outcomes.append(labc.simulate(labc.scenario_from_dict(data, variant.source)))
-            status = np.array([r.status.value for r in outcomes])
-            converged = np.array([_converged(r) for r in outcomes], dtype=bool)
-            peak_u2 = np.array([r.summary.get("peak_abs_u2") or np.nan for r in outcomes])
-            settling = np.array([r.summary.get("settling_time") or np.nan for r in outcomes], dtype=float)
+            x0 = loop.initial_state(0.0, loop.plant.from_chained(picked))
+            sim = variant.simulation
+            options = BatchOptions(tolerance=TOLERANCE, divergence_bound=sim.divergence_bound,
+                                   sample_time=sim.sample_time, on_singularity=sim.on_singularity)
+            record = run_batch(loop, x0, span, options, engine="auto")
             n = len(picked)
         else:
             x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
-            options, _ = stepped_options(loop, x0, (0.0, variant.duration), BatchOptions(tolerance=TOLERANCE), box,
-                                         engine="auto")
+            options, _ = stepped_options(loop, x0, span, BatchOptions(tolerance=TOLERANCE), box, engine="auto")
             steps[name] = options.step
-            record = run_batch(loop, x0, (0.0, variant.duration), options, engine="auto")
-            status = record.status
-            converged = settled(status, record.summary["settling_time"], variant.duration)
-            peak_u2 = np.asarray(record.summary["peak_abs_u2"], dtype=float)
-            settling = np.asarray(record.summary["settling_time"], dtype=float)
+            record = run_batch(loop, x0, span, options, engine="auto")
             n = settings.samples
+        status = record.status
+        converged = settled(status, record.summary["settling_time"], variant.duration)
+        peak_u2 = np.asarray(record.summary["peak_abs_u2"], dtype=float)
+        settling = np.asarray(record.summary["settling_time"], dtype=float)
         table.append({
             "controller": name, "paper's state": _outcome(run.result), "sample": n,
             "converged (fraction)": float(np.mean(converged)),
