@@ -10,6 +10,7 @@ import labc
 from labc.analysis.study import sample_initial_states, study_settings
 from labc.controllers import LabcController
 from labc.controllers.labc import LawOptions
+from labc.controllers.perturb import MeasurementNoise
 from labc.errors import ScenarioError
 from labc.plants.chained_form import ChainedForm
 from labc.references import References
@@ -95,23 +96,29 @@ def test_workers_and_chunks_do_not_change_the_results():
         _same_records(one, two)
 
 
-def test_per_member_sample_times_and_a_batched_loop():
-    """A planned batch (one plan and epsilon per member), each member at its own T0: each equals the sampled
-    run of that member's loop built on its own."""
+@pytest.mark.parametrize("noise", [False, True])
+def test_per_member_sample_times_and_a_batched_loop(noise):
+    """A planned batch (one plan and epsilon per member), each member at its own T0 (with measurement noise:
+    at its T0): each equals the sampled run of that member's loop built on its own."""
     sc = labc.load_scenario("paper-positioning")
     states = _states(4, seed=1)
     plan = ChainedForm.plan_rest_to_rest(states[:, :3], states[:, 3:], 10.0)
 
     def planned(p) -> ClosedLoop:
         refs = References(xi1=p.xi1, xi2=p.xi2, xi3=p.xi3, admissible=True, starts_on_state=True)
-        return ClosedLoop(sc.build_plant(), LabcController(sc.gains, LawOptions("planned", p.epsilon)), refs,
+        law = LabcController(sc.gains, LawOptions("planned", p.epsilon))
+        return ClosedLoop(sc.build_plant(), MeasurementNoise(law, 1e-3, seed=4) if noise else law, refs,
                           "positioning")
 
     loop = planned(plan)
-    T = np.array([0.05, 0.1, 0.2, 0.1])
+    T = np.full(4, 0.01) if noise else np.array([0.05, 0.1, 0.2, 0.1])
+    if noise:
+        assert loop.member(2).controller.inner.law.epsilon == plan.epsilon[2]
     span = (0.0, 15.0)
-    record = run_batch(loop, states, span, BatchOptions(sample_time=T, workers=1), engine="auto")
-    assert record.simulator["sample_time"] == T.tolist()
+    # With noise the controller is digital: sampled at its own T0 when none is given.
+    record = run_batch(loop, states, span, BatchOptions(sample_time=None if noise else T, workers=1), engine="auto")
+    assert record.simulator["sample_time"] == (0.01 if noise else T.tolist())
+    assert record.simulator["engine"] == "compiled"
     summary_keys = record.summary.keys()
     for i, x in enumerate(states):
         own = planned(ChainedForm.plan_rest_to_rest(x[:3], x[3:], 10.0))

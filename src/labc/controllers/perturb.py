@@ -75,6 +75,10 @@ class MeasurementNoise(WrappedController):
         ev = self.inner.evaluate(t, x, refs, inner_memory)
         return Evaluation(u=ev.u, signals=ev.signals, memory=(k + 1, ev.memory), state_rate=ev.state_rate)
 
+    def members(self, indices: np.ndarray) -> Controller:
+        # The same noise (seed, std, T0) on the members' law: a member's run draws what its single run draws.
+        return MeasurementNoise(self.inner.members(indices), self.std, self.seed, self.sample_time, self.plant)
+
     def describe(self) -> dict[str, Any]:
         return {**self.inner.describe(), "measurement_noise": {
             "std": self.std.tolist(), "seed": self.seed, "sample_time": self.sample_time,
