@@ -94,6 +94,8 @@ def test_workers_and_chunks_do_not_change_the_results():
                         engine="auto")
         assert two.simulator["workers"] == 2 and two.simulator["chunk_size"] == chunk
         _same_records(one, two)
+    # Workers not given: the cores, or this process for members too quick to pay for a pool; the same floats.
+    _same_records(one, run_batch(loop, x0, span, BatchOptions(on_singularity="continue"), engine="auto"))
 
 
 @pytest.mark.parametrize("noise", [False, True])

@@ -64,8 +64,11 @@ class BatchOptions:
         cannot pass, or ``"continue"`` through it (``simulation.on_singularity``). A
         continuous batch always stops there.
     workers : int or None
-        Sampled batches: processes the members run on (default: the cores this process may
-        use; 1: this process, no pool). The results do not depend on it.
+        Sampled batches: processes the members run on (1: this process, no pool). Default:
+        the cores this process may use, once the first task, run here, shows that the others
+        would take longer here than a pool takes to start
+        (:data:`labc.simulate.sampled_batch.POOL_START_SECONDS`); quicker batches run here.
+        The results do not depend on it.
     chunk_size : int or None
         Sampled batches: members per task of the pool (default: about four tasks per worker,
         at most :data:`labc.simulate.sampled_batch.MAX_CHUNK`). The results do not depend on it.

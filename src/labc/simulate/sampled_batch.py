@@ -13,7 +13,8 @@ state and metrics are those of the single run, float for float.
 
 The members are split into chunks of consecutive members; a chunk is one task of a
 ``concurrent.futures.ProcessPoolExecutor`` (the processes of :mod:`labc.pool`, as
-``labc sweep`` uses), or with one worker runs in this process. Every member is computed by
+``labc sweep`` uses), or with one worker runs in this process (and so does a batch whose
+workers are not given and whose members are too quick to pay for starting a pool). Every member is computed by
 the same function from the same data whatever the workers and the chunking, so the
 results do not depend on them. Ctrl-C keeps the members done so far; the others end as
 ``interrupted``.
@@ -22,6 +23,7 @@ results do not depend on them. Ctrl-C keeps the members done so far; the others 
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -45,6 +47,10 @@ from labc.simulate.sampled import (
 
 #: The most members per task of the pool when ``BatchOptions.chunk_size`` is not given.
 MAX_CHUNK = 32
+#: About what starting a pool of processes costs (imports, the kernels from Numba's cache), seconds of wall
+#: time: ``benchmarks/bench_sampled_batch.py`` measured 1.1 s with two workers. With ``workers`` not given, a
+#: batch whose members would take less than this here runs here.
+POOL_START_SECONDS = 2.0
 
 Consume = Callable[[int, dict[str, Any]], None]
 
@@ -233,22 +239,43 @@ def run_sampled_batch(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, flo
             consume(i, outcome)
         report(outcomes)
 
+    notes = []
     if workers == 1 or len(tasks) <= 1:
         workers = 1
-        try:
-            for task in tasks:
-                outcomes = run_chunk(task, lambda i, outcome: consume_all([(i, outcome)]))
-                if outcomes and outcomes[-1][1]["status"] == Status.INTERRUPTED.value:
-                    break
-        except KeyboardInterrupt:
-            pass  # between two members: those done are kept, the others stay interrupted
+        _run_here(tasks, consume_all)
+    elif options.workers is None:
+        # Workers not asked for: the first task runs here, and the pool starts only when the others would take
+        # longer here than the pool takes to start (quick members, such as compiled LABC runs, stay here).
+        started = time.perf_counter()
+        go_on = _run_here(tasks[:1], consume_all)
+        left = (time.perf_counter() - started) * (len(tasks) - 1)
+        if go_on and left < POOL_START_SECONDS:
+            workers = 1
+            notes.append(f"the members ran in this process: they took less time than a pool of processes takes to "
+                         f"start (about {POOL_START_SECONDS:g} s)")
+            _run_here(tasks[1:], consume_all)
+        elif go_on:
+            _run_pool(tasks[1:], workers, consume_all)
     else:
         _run_pool(tasks, workers, consume_all)
     simulator = _simulator(seen, engine, sample_time, B, workers, size, options)
+    simulator["notes"] += notes
     if options.accuracy_members > 0:
         simulator["accuracy"] = _accuracy(simulator["plant_integration"])
     return BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=summary,
                        zeros=zeros, final_state=final, simulator=simulator)
+
+
+def _run_here(tasks: list[dict[str, Any]], consume: Callable[[list[tuple[int, dict[str, Any]]]], None]) -> bool:
+    """The tasks in this process, each member's outcome consumed as it ends; False when Ctrl-C stopped them."""
+    try:
+        for task in tasks:
+            outcomes = run_chunk(task, lambda i, outcome: consume([(i, outcome)]))
+            if outcomes and outcomes[-1][1]["status"] == Status.INTERRUPTED.value:
+                return False
+    except KeyboardInterrupt:
+        return False  # between two members: those done are kept, the others stay interrupted
+    return True
 
 
 def _run_pool(tasks: list[dict[str, Any]], workers: int,
