@@ -15,7 +15,7 @@ import labc
 from labc.analysis.crossings import DenominatorTrajectories, find_zeros
 from labc.analysis.study import sample_initial_states, study_settings, variant_loop
 from labc.controllers import Gains, LabcController, LawOptions
-from labc.simulate.batch import _member_zeros
+from labc.simulate.batch import member_zeros
 from labc.simulate.loop import ClosedLoop
 
 
@@ -46,12 +46,12 @@ def study():
 
 
 @pytest.mark.parametrize("variant", ["paper", "damped", "planned"])
-def test_batched_zeros_equal_the_per_member_zeros_on_the_study(study, variant):
+def test_batched_zeros_equal_the_permember_zeros_on_the_study(study, variant):
     scenario, settings, states = study
     loop = variant_loop(scenario, settings, variant, states)
     x0 = loop.plant.from_chained(states)
     per = _per_member(loop, x0, 0.0, scenario.duration)
-    batched = _member_zeros(loop, x0, 0.0, scenario.duration)
+    batched = member_zeros(loop, x0, 0.0, scenario.duration)
     _assert_same(per, batched)
     if variant == "paper":
         assert all(len(z) > 0 for z in batched)  # every member singular
@@ -69,7 +69,7 @@ def test_members_without_zeros_are_skipped_by_the_same_test():
     loop = ClosedLoop(scenario.build_plant(), scenario.build_controller(), scenario.references(), "tracking")
     x0 = loop.plant.from_chained(states)
     per = _per_member(loop, x0, 0.0, scenario.duration)
-    batched = _member_zeros(loop, x0, 0.0, scenario.duration)
+    batched = member_zeros(loop, x0, 0.0, scenario.duration)
     _assert_same(per, batched)
     counts = [len(z) for z in batched]
     assert min(counts) == 0 and max(counts) > 0
@@ -86,7 +86,7 @@ def test_tracking_batch_with_real_and_nearly_repeated_poles(k10):
     states = np.array([40.0, 0, 0, 0, 0, 0]) + rng.normal(size=(40, 6)) * np.array([2.0, 0.5, 0.5, 0.5, 0.1, 0.1])
     loop = ClosedLoop(scenario.build_plant(), controller, scenario.references(), "tracking")
     x0 = loop.plant.from_chained(states)
-    _assert_same(_per_member(loop, x0, 0.0, 150.0), _member_zeros(loop, x0, 0.0, 150.0))
+    _assert_same(_per_member(loop, x0, 0.0, 150.0), member_zeros(loop, x0, 0.0, 150.0))
 
 
 def test_an_input_limit_falls_back_to_member_by_member(study):
@@ -94,7 +94,7 @@ def test_an_input_limit_falls_back_to_member_by_member(study):
     loop = variant_loop(scenario, settings, "damped", states[:6])
     limited = ClosedLoop(loop.plant, loop.controller.with_input_limits({"u1": 0.2}), loop.references, loop.task)
     x0 = loop.plant.from_chained(states[:6])
-    _assert_same(_per_member(limited, x0, 0.0, 40.0), _member_zeros(limited, x0, 0.0, 40.0))
+    _assert_same(_per_member(limited, x0, 0.0, 40.0), member_zeros(limited, x0, 0.0, 40.0))
 
 
 def test_the_default_of_a_controller_is_member_by_member(study):

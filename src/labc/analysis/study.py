@@ -24,7 +24,7 @@ from labc.references import References
 from labc.plants import ChainedForm
 from labc.scenario import Scenario
 from labc import limits
-from labc.simulate.batch import DEFAULT_BATCH_STEP, BatchOptions, BatchRecord, choose_step, run_batch
+from labc.simulate.batch import DEFAULT_BATCH_STEP, BatchOptions, BatchRecord, choose_step, member_zeros, run_batch
 from labc.simulate.loop import ClosedLoop
 
 VARIANTS = ("paper", "damped", "planned")
@@ -187,12 +187,15 @@ def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
 
 
 def stepped_options(loop: ClosedLoop, x0: np.ndarray, span: tuple[float, float], options: BatchOptions,
-                    settings: StudySettings, engine: str = "compiled") -> tuple[BatchOptions, dict[str, Any] | None]:
+                    settings: StudySettings, engine: str = "compiled",
+                    predicted: list | None = None) -> tuple[BatchOptions, dict[str, Any] | None]:
     """The batch options of one variant with its RK4 step: the study's, or with ``step = "auto"`` the one
-    :func:`labc.simulate.batch.choose_step` chooses for the variant's loop and states (returned too, else None)."""
+    :func:`labc.simulate.batch.choose_step` chooses for the variant's loop and states (returned too, else None).
+    ``predicted``: the members' zeros of the denominator, when known."""
     if settings.step is not None:
         return dataclasses.replace(options, step=settings.step), None
-    choice = choose_step(loop, x0, span, options, settings.accuracy, engine=engine, max_steps=limits.MAX_STUDY_STEPS)
+    choice = choose_step(loop, x0, span, options, settings.accuracy, engine=engine, max_steps=limits.MAX_STUDY_STEPS,
+                         predicted=predicted)
     return dataclasses.replace(options, step=choice["step"]), choice
 
 
@@ -227,16 +230,25 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     records: dict[str, BatchRecord] = {}
     span = (0.0, scenario.duration)
     stopped_choosing = False
+    # The paper and damped laws share their denominator, D = xi1_ref'' + k11 e1' + k10 e1 (the
+    # xi1 subsystem does not depend on the sacrificed variable): its zeros are predicted once.
+    shared_zeros: list | None = None
     for i, variant in enumerate(settings.variants):
         loop = variant_loop(scenario, settings, variant, states)
         x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
-        options, choice = stepped_options(loop, x0, span, batch_options(scenario, settings), settings, engine)
+        predicted = None
+        if variant != "planned":
+            if shared_zeros is None:
+                shared_zeros = member_zeros(loop, x0, *span)
+            predicted = shared_zeros
+        options, choice = stepped_options(loop, x0, span, batch_options(scenario, settings), settings, engine,
+                                          predicted)
         if choice is not None and choice["interrupted"]:
             stopped_choosing = True
             break  # Ctrl-C: the variants done so far are kept, the others are not started
         n_steps = int(np.ceil(scenario.duration / options.step - 1e-9))
         callback = progress(variant, i, n_steps) if progress is not None else None
-        records[variant] = run_batch(loop, x0, span, options, progress=callback, engine=engine)
+        records[variant] = run_batch(loop, x0, span, options, progress=callback, engine=engine, predicted=predicted)
         if choice is not None:
             records[variant].simulator["step_choice"] = choice
         if np.any(records[variant].status == Status.INTERRUPTED.value):

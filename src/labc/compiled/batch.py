@@ -207,7 +207,7 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     n_steps = max(1, int(np.ceil((t1 - t0) / options.step - 1e-9)))
     h = (t1 - t0) / n_steps
     if predicted is None:
-        predicted = PB._member_zeros(loop, x, t0, t1)
+        predicted = PB.member_zeros(loop, x, t0, t1)
     if predicted is None:
         raise NotCompilable("the zeros of the denominator are not predicted for this loop")
     fp[:, K.F_BOUND] = options.divergence_bound

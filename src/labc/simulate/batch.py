@@ -127,7 +127,7 @@ class BatchRecord:
         return np.asarray(self.summary["converged"], dtype=bool)
 
 
-def _member_zeros(loop: ClosedLoop, X0: np.ndarray, t0: float, t1: float) -> list[list[Zero]] | None:
+def member_zeros(loop: ClosedLoop, X0: np.ndarray, t0: float, t1: float) -> list[list[Zero]] | None:
     """The zeros of the denominator for each member, from the shared crossing analysis (None: not predictable).
 
     All members at once (:meth:`~labc.controllers.base.Controller.denominator_trajectories`):
@@ -146,6 +146,7 @@ def run_batch(
     options: BatchOptions = BatchOptions(),
     progress: Callable[[int], None] | None = None,
     engine: str = "python",
+    predicted: list[list[Zero]] | None = None,
 ) -> BatchRecord:
     """Integrate B closed loops with fixed-step RK4 (or run them sampled) and summarise each.
 
@@ -172,6 +173,9 @@ def run_batch(
         a loop it cannot run runs here, and ``simulator["notes"]`` says why. A sampled batch:
         each member on the compiled sampled engine where it can run the loop, as
         :func:`labc.simulate` chooses.
+    predicted : list of list of Zero, optional
+        The members' zeros of the denominator when already known: :func:`member_zeros` of this
+        loop's denominator and these states (another law with the same denominator shares them).
 
     Returns
     -------
@@ -190,10 +194,10 @@ def run_batch(
     sample_times = batch_sample_times(loop, options, len(x))
     if sample_times is not None:
         return run_sampled_batch(loop, x, t_span, options, sample_times, progress, engine)
-    record = _run_batch(loop, initial_states, t_span, options, progress, engine)
+    record = _run_batch(loop, initial_states, t_span, options, progress, engine, predicted)
     if options.accuracy_members > 0 and not np.any(record.status == Status.INTERRUPTED.value):
         record.simulator["accuracy"] = _step_halving(loop, np.asarray(initial_states, dtype=float), t_span, options,
-                                                     record, engine)
+                                                     record, engine, predicted)
     return record
 
 
@@ -219,7 +223,8 @@ def _richardson(coarse: np.ndarray, fine: np.ndarray, x0: np.ndarray) -> tuple[n
 
 def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
                 accuracy: float, engine: str = "python", ladder: tuple[float, ...] = STEP_LADDER,
-                members: int = PILOT_MEMBERS, max_steps: int | None = None) -> dict[str, Any]:
+                members: int = PILOT_MEMBERS, max_steps: int | None = None,
+                predicted: list[list[Zero]] | None = None) -> dict[str, Any]:
     """The coarsest RK4 step of ``ladder`` whose results do not change when the step is halved.
 
     Up to ``members`` members spread evenly over the batch are run at each step of the ladder,
@@ -250,6 +255,8 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
         Pilot members.
     max_steps : int, optional
         Steps longer than ``(t1 - t0) / max_steps`` only (the run-size limit of the caller).
+    predicted : list of list of Zero, optional
+        Every member's zeros of the denominator, when known (:func:`run_batch`).
 
     Returns
     -------
@@ -271,8 +278,11 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
     chosen = np.unique(np.linspace(0, len(x0) - 1, min(members, len(x0))).astype(int))
     pilot, pilot_x0 = _subset(loop, chosen), x0[chosen]
     # The zeros of the denominator do not depend on the step: predicted once for every step tried.
-    zeros = _member_zeros(pilot, pilot_x0, float(t_span[0]), float(t_span[1])) \
-        if pilot.controller.singularity is not None else None
+    if predicted is not None:
+        zeros = [predicted[i] for i in chosen]
+    else:
+        zeros = member_zeros(pilot, pilot_x0, float(t_span[0]), float(t_span[1])) \
+            if pilot.controller.singularity is not None else None
     out: dict[str, Any] = {"step": steps[-1], "accuracy": accuracy, "met": False, "members": len(chosen),
                            "interrupted": False, "trials": []}
     previous = None
@@ -298,7 +308,7 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
 
 
 def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
-                  record: BatchRecord, engine: str) -> dict[str, Any]:
+                  record: BatchRecord, engine: str, predicted: list[list[Zero]] | None = None) -> dict[str, Any]:
     """The error of the final states, estimated on some completed members run again with half the step.
 
     RK4 is of order 4: the error of the run with step h is about (x_h - x_{h/2}) 16/15.
@@ -313,7 +323,8 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
     if not len(chosen):
         return out
     finer = replace(options, step=float(record.simulator["step"]) / 2, accuracy_members=0)
-    check = _run_batch(_subset(loop, chosen), x0[chosen], t_span, finer, None, engine)
+    check = _run_batch(_subset(loop, chosen), x0[chosen], t_span, finer, None, engine,
+                       None if predicted is None else [predicted[i] for i in chosen])
     both = check.status == Status.COMPLETED.value
     if not both.any():
         return out
@@ -343,7 +354,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                predicted: list[list[Zero]] | None = None) -> BatchRecord:
     """:func:`run_batch` without the accuracy check.
 
-    ``predicted``: the members' zeros of the denominator when already known (:func:`_member_zeros` of
+    ``predicted``: the members' zeros of the denominator when already known (:func:`member_zeros` of
     this very loop and these states: runs of the same members with other steps share them).
     """
     notes: list[str] = []
@@ -366,7 +377,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
     bounded = info is None or info.bounded
     bound = options.divergence_bound
     if predicted is None and info is not None:
-        predicted = _member_zeros(loop, x, t0, t1)
+        predicted = member_zeros(loop, x, t0, t1)
     next_zero = np.zeros(B, dtype=int)
     seen: list[list[Zero]] = [[] for _ in range(B)]
     status = np.full(B, Status.COMPLETED.value, dtype=object)
