@@ -1,12 +1,18 @@
 """Benchmark: ``run_study`` with the step chosen per variant against the old fixed step, side by side.
 
 Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
+      python benchmarks/bench_study.py --throughput     # run_batch per variant at the chosen steps
 
 Prints, for ``study-positioning`` (1000 initial states, seed 0, the compiled batch engine): the
 wall and CPU time of ``run_study`` with ``study.step = "auto"`` (the shipped setting) and with a
 fixed step of 0.01 s (the step before), in turns within each repeat, their medians and ratio,
 each variant's step and its phase times (the step choice, the batch), and where the two differ
 in outcome: the fractions converged and diverged of each variant.
+
+``--throughput``: ``run_batch`` of each variant over 100 s (the ``study-positioning`` states)
+at the steps the study chooses (paper 0.08 s, damped 0.005 s, planned 0.08 s, and planned at
+the old 0.01 s), with the accuracy check of 16 members: wall, CPU, 100-s runs per wall second
+and the stated relative error.
 """
 
 from __future__ import annotations
@@ -52,11 +58,41 @@ def _timed_study(scenario, samples: int) -> tuple[float, float, dict, dict]:
     return wall, cpu, {"table": table, "steps": steps}, choosing
 
 
+def throughput(samples: int, repeats: int) -> None:
+    """run_batch of each variant at the study's chosen steps: runs per wall second and stated accuracy."""
+    from dataclasses import replace
+
+    base = labc.load_scenario("study-positioning")
+    sc = labc.scenario_from_dict({**base.to_dict(), "duration": 100.0}, base.source)
+    settings = S.study_settings(sc)
+    states = S.sample_initial_states(settings, samples, seed=0)
+    print(f"run_batch, {samples} members of study-positioning, 100 s, compiled, median of {repeats}")
+    for variant, step in (("paper", 0.08), ("damped", 0.005), ("planned", 0.08), ("planned", 0.01)):
+        options = replace(S.batch_options(sc, settings), step=step, accuracy_members=16)
+        loop = S.variant_loop(sc, settings, variant, states)
+        x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+        B.run_batch(loop, x0, (0.0, 100.0), options, engine="compiled")  # warm-up
+        walls, cpus = [], []
+        for _ in range(repeats):
+            wall, cpu = time.perf_counter(), time.process_time()
+            record = B.run_batch(loop, x0, (0.0, 100.0), options, engine="compiled")
+            walls.append(time.perf_counter() - wall)
+            cpus.append(time.process_time() - cpu)
+        wall = float(np.median(walls))
+        print(f"{variant:8s} step {step:<6g} wall {wall:6.2f} s  CPU {float(np.median(cpus)):6.2f} s  "
+              f"{samples / wall:6.0f} runs/s  stated relative error {record.simulator['accuracy']['relative']}  "
+              f"completed {record.fraction('completed'):.1%}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--throughput", action="store_true", help="run_batch per variant at the chosen steps")
     args = parser.parse_args()
+    if args.throughput:
+        throughput(args.samples, args.repeats)
+        return
     cases = {"auto": _scenario("auto"), "fixed 0.01 s": _scenario(0.01)}
     S.run_study(cases["auto"], samples=20)  # warm-up: the kernels load (or compile) once
     times: dict[str, list[tuple[float, float, float]]] = {name: [] for name in cases}
