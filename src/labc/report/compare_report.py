@@ -114,10 +114,7 @@ def _colors(names: Sequence[str]) -> dict[str, str]:
 
 def compare_figures(comparison: Comparison, out_dir: Path, formats: Sequence[str] = ("png",)) -> list[Path]:
     """The four overlay figures of a comparison, written under ``out_dir``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # no backend forced: the labc command picks Agg, a Python user keeps theirs
     import matplotlib.ticker
 
     from labc.report.figures import STYLE

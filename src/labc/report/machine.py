@@ -168,10 +168,7 @@ def machine_figure(result: Any, plant: PlanarMachine, path_stem: str | Path, *, 
     list of Path
         The files written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # no backend forced: the labc command picks Agg, a Python user keeps theirs
 
     from labc.report.figures import (
         BLUE,

@@ -171,10 +171,7 @@ def robustness_figure(result: RobustnessResult, out_dir: Path, formats: Sequence
     that did not complete (its integrals are of a shorter run, not a better one) sits at the
     top of its panel with its status's marker.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # no backend forced: the labc command picks Agg, a Python user keeps theirs
     import matplotlib.patches
     import matplotlib.ticker
     from matplotlib.lines import Line2D
