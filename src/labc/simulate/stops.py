@@ -48,6 +48,9 @@ class StopRules:
         Divergence bound on states and inputs.
     guard : float
         The ratio's threshold (``max_xi2_ez``) that says a pole may be near.
+    compiled_prediction : bool
+        Predict the zeros with the controller's batch form (one member), whose grids LABC
+        evaluates in Numba kernels: the same zeros, for an engine that has Numba loaded.
 
     Attributes
     ----------
@@ -64,7 +67,7 @@ class StopRules:
     """
 
     def __init__(self, loop: ClosedLoop, t0: float, y0: np.ndarray, t1: float, rtol: float, atol: float,
-                 bound: float, guard: float) -> None:
+                 bound: float, guard: float, compiled_prediction: bool = False) -> None:
         self.loop = loop
         self.t0 = t0
         self.info = loop.controller.singularity
@@ -73,7 +76,13 @@ class StopRules:
         self.seen: list[Zero] = []
         self.notes: list[str] = []
         zeros = None
-        if self.info is not None:
+        if self.info is not None and compiled_prediction:
+            # The batch form with one member: the same zeros, bit for bit (tests/test_batch_zeros.py), with the
+            # grid in a Numba kernel (LABC); for the compiled engine, which has Numba loaded anyway.
+            state = loop.controller_state(y0)[None]
+            trajectories = loop.controller.denominator_trajectories(loop.references, t0, state, t1)
+            zeros = trajectories.zeros()[0] if trajectories is not None else None
+        elif self.info is not None:
             trajectory = loop.controller.denominator_trajectory(loop.references, t0, loop.controller_state(y0), t1)
             zeros = trajectory.zeros() if trajectory is not None else None
         self.predicted = zeros is not None
