@@ -24,6 +24,7 @@ itself is such a time and the two criteria coincide after it.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -84,6 +85,7 @@ class RunSummary:
 
     def update(self, signals: Mapping[str, np.ndarray], active: np.ndarray | bool = True) -> None:
         """Take ``k`` more rows: each signal has shape ``(k,) + shape``; ``active`` masks members still running."""
+        from labc.compiled.interrupts import deferred_interrupt
         from labc.compiled.summary import summary_rows
 
         t = np.asarray(signals["t"], dtype=float)
@@ -96,8 +98,11 @@ class RunSummary:
             rows[:, :, j] = np.broadcast_to(np.asarray(signals[name], dtype=float), (k,) + self.shape).reshape(
                 k, self.members)
         active = np.broadcast_to(np.asarray(active, dtype=bool), self.shape).reshape(self.members)
-        summary_rows(self.accumulator, t_rows, rows, np.ascontiguousarray(active), *self.counts, SETTLING_FRACTION,
-                     self.floor, self.tolerance)
+        # The kernel's first call in a process compiles or loads it: a Ctrl-C then waits for it to finish
+        # (raised inside Numba's compiler, it would be swallowed and the run would go on).
+        with deferred_interrupt() if not summary_rows.signatures else contextlib.nullcontext():
+            summary_rows(self.accumulator, t_rows, rows, np.ascontiguousarray(active), *self.counts,
+                         SETTLING_FRACTION, self.floor, self.tolerance)
 
     def result(self, completed: np.ndarray | bool) -> dict[str, Any]:
         """The metrics: floats (None where undefined) for a single run, arrays for a batch.

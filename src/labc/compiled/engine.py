@@ -289,8 +289,9 @@ def run_compiled(
     y0 = y.copy()
     grid = output_grid(t0, t1, options.output_step or DEFAULT_OUTPUT_STEP) if times is None else \
         np.asarray(times, dtype=float)
-    rules = StopRules(loop, t0, y0, t1, options.rtol, options.atol, options.divergence_bound, options.max_xi2_ez,
-                      compiled_prediction=True)
+    with deferred_interrupt():  # the prediction's grid kernels compile or load on the first run
+        rules = StopRules(loop, t0, y0, t1, options.rtol, options.atol, options.divergence_bound,
+                          options.max_xi2_ez, compiled_prediction=True)
     law = compiled_law(loop.controller)
     scan = -1  # the zeros of the denominator are predicted (LABC, flatness), or it has none (cascade)
     if rules.info is not None and not rules.predicted:
