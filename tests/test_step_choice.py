@@ -87,3 +87,13 @@ def test_bad_step_settings_are_one_line_errors(key, value, fix):
         run_study(_scenario(**{key: value}), samples=2)
     message = str(err.value)
     assert f"study.{key}" in message and fix in message and "\n" not in message
+
+
+def test_auto_step_within_the_run_size_limit_or_refused():
+    """A horizon on which even the coarsest step tried passes MAX_STUDY_STEPS is refused before any run."""
+    data = _scenario().to_dict()
+    data["duration"] = 1e5  # 0.08 s: 1.25e6 RK4 steps, above the limit of 1e6
+    with pytest.raises(ScenarioError) as err:
+        run_study(labc.scenario_from_dict(data), samples=2)
+    message = str(err.value)
+    assert "study.step" in message and "MAX_STUDY_STEPS" in message and "\n" not in message

@@ -24,7 +24,8 @@ from labc.references import References
 from labc.plants import ChainedForm
 from labc.scenario import Scenario
 from labc import limits
-from labc.simulate.batch import DEFAULT_BATCH_STEP, BatchOptions, BatchRecord, choose_step, member_zeros, run_batch
+from labc.simulate.batch import (DEFAULT_BATCH_STEP, STEP_LADDER, BatchOptions, BatchRecord, choose_step, member_zeros,
+                                 run_batch)
 from labc.simulate.loop import ClosedLoop
 
 VARIANTS = ("paper", "damped", "planned")
@@ -229,6 +230,9 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
     states = sample_initial_states(settings, samples, seed)
     records: dict[str, BatchRecord] = {}
     span = (0.0, scenario.duration)
+    if settings.step is None:  # "auto": even the coarsest step tried must keep within the run-size limit
+        limits.check_run_length(scenario.source, "study.step", scenario.duration, max(STEP_LADDER),
+                                limits.MAX_STUDY_STEPS, "MAX_STUDY_STEPS", "RK4 steps")
     stopped_choosing = False
     # The paper and damped laws share their denominator, D = xi1_ref'' + k11 e1' + k10 e1 (the
     # xi1 subsystem does not depend on the sacrificed variable): its zeros are predicted once.
