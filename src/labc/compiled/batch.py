@@ -61,15 +61,6 @@ def _signals(t, x, fp, ip, sig, f):
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _runs_away(x, u0, u1, bound):
-    """The one divergence rule (labc.simulate.record.runaway): non-finite or past the bound."""
-    for i in range(x.shape[0]):
-        if not abs(x[i]) <= bound:
-            return True
-    return not (abs(u0) <= bound and abs(u1) <= bound)
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
 def _fold(acc, t, sig, row_index, row, counts, bands):
     for j in range(row_index.shape[0]):
         row[j] = sig[row_index[j]]
@@ -88,7 +79,7 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
     if c == START:
         _signals(t0, x, fp[b], ip, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
-        if _runs_away(x, sig[6], sig[7], bound):
+        if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
             k_now[b] = -1  # at the start: no step to look back on
             return
@@ -100,7 +91,7 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
         x[:] = XN[b]
         _signals(t, x, fp[b], ip, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
-        if _runs_away(x, sig[6], sig[7], bound):
+        if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
             return
         _fold(acc[b], t, sig, row_index, row, counts, bands)
@@ -143,7 +134,7 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
         x[:] = xs
         _signals(t + h, x, fpb, ipb, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
-        if _runs_away(x, sig[6], sig[7], bound):
+        if K.runs_away(x, sig[6], sig[7], bound):
             k_now[b] = k
             code[b] = RUNAWAY
             return

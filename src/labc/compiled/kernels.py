@@ -24,6 +24,7 @@ from labc.controllers.cascade import cascade_core
 from labc.controllers.flatness import flatness_core
 from labc.controllers.labc_core import labc_core, second_input_core
 from labc.controllers.sigma import sigma_core
+from labc.simulate.record import beyond_core
 
 _jit = numba.njit(cache=True, error_model="numpy")
 # The pieces of a right-hand side are inlined into their callers (Numba IR inlining): a call
@@ -34,6 +35,17 @@ second_input_jit = _inline(second_input_core)
 cascade_core_jit = _inline(cascade_core)
 sigma_core_jit = _inline(sigma_core)
 flatness_core_jit = _inline(flatness_core)
+beyond = _inline(beyond_core)
+
+
+@_inline
+def runs_away(y, u1, u2, bound):
+    """True when a state of ``y`` or one of the two inputs is non-finite or past the bound: the divergence
+    rule (:func:`labc.simulate.record.runaway`) that every kernel hands back to Python on."""
+    for i in range(y.size):
+        if beyond(y[i], bound):
+            return True
+    return beyond(u1, bound) or beyond(u2, bound)
 
 
 @_inline

@@ -21,7 +21,7 @@ from typing import Any
 import numba
 
 from labc.compiled.dop853 import CHECK_SIGNATURE, RHS_SIGNATURE, SCAN_SIGNATURE
-from labc.compiled.kernels import F_BOUND, F_GUARD, _labc_chained, cascade_chained, flatness_chained, sigma_chained
+from labc.compiled.kernels import F_BOUND, F_GUARD, _labc_chained, runs_away, cascade_chained, flatness_chained, sigma_chained
 
 _options = dict(cache=True, error_model="numpy")
 _inline = numba.njit(inline="always", **_options)
@@ -42,11 +42,7 @@ def chained_derivative(y, u1, u2, out):
 def runaway(y, f, fp):
     """True when a state (the loop's, a controller's own included) or an input (f[3] = u1,
     f[4] = u2) is non-finite or past the bound."""
-    bound = fp[F_BOUND]
-    for i in range(y.size):
-        if not abs(y[i]) <= bound:
-            return True
-    return not (abs(f[3]) <= bound and abs(f[4]) <= bound)
+    return runs_away(y, f[3], f[4], fp[F_BOUND])
 
 
 # -- LABC --------------------------------------------------------------------------------------

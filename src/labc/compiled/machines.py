@@ -29,7 +29,7 @@ import numpy as np
 
 from labc.compiled.kernels import (B_KIND, B_LAM, B_P0, B_P1, B_P2, B_P3, F_BOUND, F_GUARD, F_INPUT_MAX1,
                                    F_INPUT_MAX2, F_MODEL, F_THETA_MAX, F_TRUE, LEFT_REGION, PLANT_PPR, cascade_law,
-                                   flatness_law, labc_law, sigma_law)
+                                   flatness_law, labc_law, runs_away, sigma_law)
 from labc.plants.planar_core import (accelerations_from_chained_core, hovercraft_accelerations_core,
                                      hovercraft_forces_core, ppr_accelerations_core, ppr_forces_core,
                                      to_chained_core, validity_margin_core)
@@ -95,11 +95,7 @@ def left_region(y, fp):
 @_inline
 def runaway(y, F1, F2, fp):
     """True when a loop state or a force is non-finite or past the bound (``StopRules.runaway``)."""
-    bound = fp[F_BOUND]
-    for i in range(y.size):
-        if not abs(y[i]) <= bound:
-            return True
-    return not (abs(F1) <= bound and abs(F2) <= bound)
+    return runs_away(y, F1, F2, fp[F_BOUND])
 
 
 # -- LABC --------------------------------------------------------------------------------------

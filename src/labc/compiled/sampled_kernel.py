@@ -19,7 +19,7 @@ import numba
 import numpy as np
 
 from labc.compiled.kernels import (F_EPS, F_K10, F_K11, F_K20, F_K21, F_K30, F_K31, F_REGULARISED, F_SCRATCH,
-                                   F_U1_MAX, F_U2_MAX, labc_core_jit, refresh_references, second_input_jit)
+                                   F_U1_MAX, F_U2_MAX, beyond, labc_core_jit, refresh_references, second_input_jit)
 from labc.compiled.machines import left_region, machine_derivative, machine_forces, model_chained
 from labc.compiled.sampled import (DECIDE, DONE, I_BACKWARD, I_COUNT, I_EVALUATED, I_K, I_LAST_DEFINITE, I_MACHINE,
                                    I_N, I_NOISE, I_STOP_AT_ZEROS, I_SUBSTEPS, LEFT_REGION, S_BOUND, S_T0,
@@ -35,12 +35,6 @@ hold_jit = _inline(zero_order_hold_core)
 stage_jit = _inline(rk4_stage_core)
 update_jit = _inline(rk4_update_core)
 rounding_jit = _inline(rounding_core)
-
-
-@_inline
-def _runaway(v, bound):
-    """True when ``v`` is non-finite or past the bound (:func:`labc.simulate.record.runaway`)."""
-    return not (math.isfinite(v) and abs(v) <= bound)
 
 
 @_inline
@@ -145,8 +139,8 @@ def sampled_advance(fp, ip, si, sf, t, X, U, S, noise, end):
             last = si[I_LAST_DEFINITE]
             decide = (si[I_STOP_AT_ZEROS] == 1 and definite and last >= 0 and (D > 0.0) != (S[last, 1] > 0.0))
             for i in range(X.shape[1]):
-                decide = decide or _runaway(X[k, i], bound)
-            decide = decide or _runaway(U[k, 0], bound) or _runaway(U[k, 1], bound)
+                decide = decide or beyond(X[k, i], bound)
+            decide = decide or beyond(U[k, 0], bound) or beyond(U[k, 1], bound)
             if decide:
                 si[I_EVALUATED] = 1
                 return DECIDE

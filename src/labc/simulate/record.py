@@ -7,6 +7,7 @@ every engine.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,8 +50,14 @@ class RunRecord:
     summary_signals: dict[str, np.ndarray] | None = None
 
 
+def beyond_core(value: float, bound: float) -> bool:
+    """:func:`runaway` for one value, in the arithmetic the compiled kernels compile (``math`` only)."""
+    return not (math.isfinite(value) and abs(value) <= bound)
+
+
 def runaway(values: np.ndarray, bound: float) -> np.ndarray:
-    """Where values are non-finite or past ``bound`` in magnitude: the one divergence rule of every engine."""
+    """Where values are non-finite or past ``bound`` in magnitude: the one divergence rule of every engine
+    (:func:`beyond_core` for one value, in the kernels)."""
     values = np.asarray(values, dtype=float)
     with np.errstate(invalid="ignore"):
         return ~np.isfinite(values) | (np.abs(values) > bound)
