@@ -183,8 +183,9 @@ class StudyResult:
 def batch_options(scenario: Scenario, settings: StudySettings) -> BatchOptions:
     """The batch engine's settings of a study: its step and tolerance, the scenario's verdict tolerances."""
     sim = scenario.simulation
-    return BatchOptions(step=settings.step or DEFAULT_BATCH_STEP, tolerance=settings.tolerance, divergence_bound=sim.divergence_bound,
-                        rtol=sim.rtol, atol=sim.atol, accuracy_members=ACCURACY_MEMBERS)
+    return BatchOptions(step=settings.step or DEFAULT_BATCH_STEP, tolerance=settings.tolerance,
+                        divergence_bound=sim.divergence_bound, rtol=sim.rtol, atol=sim.atol,
+                        accuracy_members=ACCURACY_MEMBERS)
 
 
 def stepped_options(loop: ClosedLoop, x0: np.ndarray, span: tuple[float, float], options: BatchOptions,

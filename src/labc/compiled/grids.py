@@ -114,8 +114,8 @@ def planned_denominator_grid(phi, phi_d, phi_dd, t, coefficients, scale, horizon
     As :func:`labc_denominator_grid`, with xi1_ref'' and its term magnitudes evaluated here instead
     of handed in (a NumPy pass over the grid per Horner step cost more than the rest of the scan).
     ``coefficients`` (R, m) are the members' ascending coefficients of xi1_ref'' in ``s = t / scale``
-    (``TruncatedPolynomial._ders[2]``), zero from ``horizon`` on. The Horner steps are those of :func:`labc.references.planner._horner`, so the
-    floats are ``derivative_along``'s. The grid ``t`` is ascending.
+    (``TruncatedPolynomial._ders[2]``), zero from ``horizon`` on. The Horner steps are those of
+    :func:`labc.references.planner._horner`, so the floats are ``derivative_along``'s. The grid ``t`` is ascending.
     """
     R, n = values.shape
     m = coefficients.shape[1]
