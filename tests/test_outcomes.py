@@ -98,6 +98,8 @@ def test_interrupted_run_exits_130_and_keeps_a_valid_result(tmp_path, write_toml
                             cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env={**os.environ, "LABC_PROGRESS": "1"},
                             # as from a terminal: Ctrl-C at its default, whatever the test process inherited
+                            # (a shell without job control starts a background job, `.ci/run &` say, with
+                            # SIGINT ignored, and its children inherit that)
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     # Interrupt once the integration runs: its progress bar (shown after a second of work) is on stderr. A
     # fixed sleep could land in the imports or a kernel's first compile, whatever the machine's load.
