@@ -219,3 +219,29 @@ def test_sigma_refuses_an_unstable_pole_polynomial():
             "controllers": {"sigma": {"p0": 10.0, "p1": 1.0, "p2": 1.0, "p3": 1.0}}}
     with pytest.raises(ScenarioError, match=r"controllers\.sigma\.p0\.\.p3: .* stable \(Hurwitz\)"):
         scenario_from_dict(data, "s.toml").build_controller()
+
+
+def test_flatness_predicted_zeros_of_a_batch_are_each_members_and_exact():
+    """u1's zeros for a batch equal each member's own, and match a 40-digit root of the closed form."""
+    import mpmath
+
+    data = {"name": "p", "task": "positioning", "controller": "flatness", "duration": 30.0,
+            "initial": {"xi": [1.0, 0.0, 1e-3]}, "gains": dict(GAINS)}
+    loop = closed_loop(scenario_from_dict(data, "p.toml"))
+    rng = np.random.default_rng(3)
+    chained = np.column_stack([rng.uniform(-1, 1, (12, 3)), rng.uniform(-0.5, 0.5, (12, 3))])
+    x0 = loop.initial_state(0.0, chained)
+    c = loop.controller
+    together = c.denominator_trajectories(loop.references, 0.0, x0, 30.0).zeros()
+    mpmath.mp.dps = 40
+    a0, a1, a2, a3 = c.a
+    A = mpmath.matrix([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-a0, -a1, -a2, -a3]])
+    checked = 0
+    for i in range(len(x0)):
+        assert c.denominator_trajectory(loop.references, 0.0, x0[i], 30.0).zeros() == together[i]
+        e0 = mpmath.matrix([-x0[i, 0], -x0[i, 3], -x0[i, 6], -x0[i, 7]])  # xi1_ref = 0: e = -(xi1, xi1', u1, u1')
+        for z in together[i]:
+            root = mpmath.findroot(lambda t: (mpmath.expm(A * t) * e0)[2], z.time)
+            assert abs(z.time - float(root)) < 1e-9
+            checked += 1
+    assert checked >= 6

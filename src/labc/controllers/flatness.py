@@ -165,27 +165,68 @@ class FlatnessController(Controller):
         """u1 along the closed loop, known before simulating: u1 = xi1_ref'' - e1'' with e1 the
         solution of its fourth-order linear error equation (matrix exponential of the companion matrix).
 
-        ``x0`` is the controller's state at ``t0`` (chained state, then u1 and u1').
+        ``x0`` is the controller's state at ``t0`` (chained state, then u1 and u1'). The values
+        are those of member 0 of :meth:`denominator_trajectories` from ``x0[None]``, float for float.
         """
-        from labc.analysis.crossings import EPS, ERROR_FACTOR, DenominatorTrajectory
+        return self.denominator_trajectories(references, t0, np.asarray(x0, dtype=float)[None], t1).member(0)
+
+    def denominator_trajectories(self, references: Any, t0: float, x0: np.ndarray, t1: float) -> Any:
+        """u1 of every member of a batch at once: ``u1 = xi1_ref'' - (expm(A tau) e0)[2]``, with one
+        matrix exponential per time shared by all members (:class:`CompanionFlows`).
+
+        Each member's value is summed term by term from its own initial error, so it does not
+        depend on the other members of the batch. References batched per member are evaluated
+        member by member (the default).
+        """
+        from labc.analysis.crossings import EPS, ERROR_FACTOR, DenominatorTrajectories, DenominatorTrajectory
 
         ref1 = references.xi1
         x0 = np.asarray(x0, dtype=float)
+        if getattr(ref1, "batch_shape", ()) != () or x0.ndim != 2 or x0.shape[0] == 0:
+            return super().denominator_trajectories(references, t0, x0, t1)
         r = ref1.derivatives(t0, 3)
-        e0 = np.array([r[0] - x0[0], r[1] - x0[3], r[2] - x0[6], r[3] - x0[7]], dtype=float)
+        # The initial xi1 error and its derivatives 1..3 (u1, u1' are the controller's states 6, 7).
+        e0 = np.stack([np.asarray(r[0] - x0[:, 0], dtype=float), np.asarray(r[1] - x0[:, 3], dtype=float), np.asarray(r[2] - x0[:, 6], dtype=float),
+                       np.asarray(r[3] - x0[:, 7], dtype=float)], axis=-1)
         a0, a1, a2, a3 = self.a
-        A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-a0, -a1, -a2, -a3]], dtype=float)
+        flows = CompanionFlows(np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-a0, -a1, -a2, -a3]],
+                                        dtype=float), max(float(t1) - float(t0), 0.0))
+        cache: dict[str, Any] = {}
 
-        def parts(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            t = np.atleast_1d(np.asarray(t, dtype=float))
-            flows = _flows(A, t - t0)
-            e = flows @ e0
-            r2 = np.asarray(ref1.derivatives(t, 2)[2], dtype=float)
-            u1 = r2 - e[:, 2]
-            scale = np.abs(r2) + np.abs(flows[:, 2, :]) @ np.abs(e0)
-            return u1, ERROR_FACTOR * EPS * scale
+        def u1_parts(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            """u1 and its rounding level for member rows[r] at the times t[r] (t: shape (R, m) or (m,))."""
+            t = np.asarray(t, dtype=float)
+            if cache.get("t") is t:  # the scan grid: its flows and xi1_ref'' once for every block of members
+                phi, r2 = cache["phi"], cache["r2"]
+            else:
+                phi = flows(t - t0)[..., 2, :]
+                r2 = np.asarray(ref1.derivatives(t, 2)[2], dtype=float)
+                if t.ndim == 1:
+                    cache["t"], cache["phi"], cache["r2"] = t, phi, r2
+            e = e0[rows]
+            if t.ndim == 1:
+                phi = phi[None]
+            e = e[:, None, :]
+            # Term by term (no BLAS sum): the floats of a member do not depend on its batch.
+            e2 = ((phi[..., 0] * e[..., 0] + phi[..., 1] * e[..., 1]) + phi[..., 2] * e[..., 2]) + phi[..., 3] * e[..., 3]
+            size = ((np.abs(phi[..., 0]) * np.abs(e[..., 0]) + np.abs(phi[..., 1]) * np.abs(e[..., 1]))
+                    + np.abs(phi[..., 2]) * np.abs(e[..., 2])) + np.abs(phi[..., 3]) * np.abs(e[..., 3])
+            return r2 - e2, ERROR_FACTOR * EPS * (np.abs(r2) + size)
 
-        return DenominatorTrajectory(parts, t0, t1)
+        def along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            times = np.where(valid, np.asarray(times, dtype=float), t0)
+            values, noise = u1_parts(np.asarray(rows), times)
+            return np.where(valid, values, np.nan), np.where(valid, noise, np.nan)
+
+        def member(i: int) -> DenominatorTrajectory:
+            def parts(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                t = np.atleast_1d(np.asarray(t, dtype=float))
+                values, noise = u1_parts(np.array([i]), t.reshape(-1))
+                return values[0].reshape(t.shape), noise[0].reshape(t.shape)
+
+            return DenominatorTrajectory(parts, t0, t1)
+
+        return DenominatorTrajectories(size=x0.shape[0], t0=t0, t1=t1, grid=u1_parts, along=along, member=member)
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), "a": list(self.a), "b": list(self.b), "start_gains": list(self.start_gains)}
@@ -194,31 +235,72 @@ class FlatnessController(Controller):
         return f"FlatnessController(a={self.a}, b={self.b})"
 
 
-def _flows(A: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """``expm(A tau_k)`` for each tau_k: on an even grid by powers of one step's flow (a scan of
-    tens of thousands of points), otherwise one matrix exponential per time.
+class CompanionFlows:
+    """``expm(A tau)`` of one matrix at many times ``tau`` in ``[0, span]``, evaluated together.
 
-    On the grid, ``flow(tau_0 + (i m + j) h) = B^i (S^j expm(A tau_0))`` with ``S = expm(A h)`` and
-    ``B = S^m``, ``m ~ sqrt(n)``: about 2 sqrt(n) matrix products in Python and one batched product,
-    instead of n products one after another.
+    The flow at the nearest point of an even grid of ``points`` (powers of one step's flow,
+    :func:`_grid_flows`), times a Taylor series of ``expm(A delta)`` for the rest ``delta``
+    (``abs(delta) <= span / (2 (points - 1))``): a scan grid and the times a refinement asks
+    for are one function, and no time costs a matrix exponential of its own. A rest too large
+    for the series (a time outside ``[0, span]``) gets SciPy's ``expm``.
+    """
+
+    #: Largest norm of ``A delta`` for the series (the remainder of the order-14 series is below 1e-21 there).
+    THETA = 0.25
+    ORDER = 14
+
+    def __init__(self, A: np.ndarray, span: float, points: int | None = None) -> None:
+        from labc.analysis.crossings import SCAN_POINTS
+
+        points = SCAN_POINTS if points is None else points
+        self.A = np.asarray(A, dtype=float)
+        self.step = span / (points - 1) if span > 0 else 0.0
+        self.grid = _grid_flows(self.A, self.step, points) if span > 0 else np.eye(len(self.A))[None]
+        self.norm = float(np.max(np.sum(np.abs(self.A), axis=0)))
+
+    def __call__(self, tau: np.ndarray) -> np.ndarray:
+        """The flows at the times ``tau`` (any shape): shape ``tau.shape + A.shape``."""
+        from scipy.linalg import expm
+
+        tau = np.asarray(tau, dtype=float)
+        if self.step > 0:
+            k = np.clip(np.rint(tau / self.step), 0, len(self.grid) - 1).astype(np.intp)
+        else:
+            k = np.zeros(tau.shape, dtype=np.intp)
+        delta = tau - k * self.step
+        n = len(self.A)
+        M = self.A * delta[..., None, None]
+        near = np.broadcast_to(np.eye(n), M.shape).copy()
+        for j in range(self.ORDER, 0, -1):  # Horner: I + M (I + M/2 (I + M/3 (...)))
+            near = np.eye(n) + (M / j) @ near
+        far = np.abs(delta) * self.norm > self.THETA
+        for index in zip(*np.nonzero(far)):
+            near[index] = expm(self.A * delta[index])
+        return near @ self.grid[k]
+
+
+def _grid_flows(A: np.ndarray, step: float, points: int) -> np.ndarray:
+    """``expm(A k step)`` for ``k = 0 .. points - 1``, by powers of one step's flow.
+
+    ``flow((i m + j) step) = B^i S^j`` with ``S = expm(A step)`` and ``B = S^m``, ``m ~ sqrt(points)``:
+    about 2 sqrt(points) matrix products in Python and one batched product, instead of
+    ``points`` products one after another.
     """
     from scipy.linalg import expm
 
-    n = len(tau)
-    if n > 8 and np.allclose(np.diff(tau), tau[1] - tau[0], rtol=1e-9, atol=0.0):
-        step = expm(A * (tau[1] - tau[0]))
-        m = int(np.ceil(np.sqrt(n)))
-        inner = np.empty((m, 4, 4))
-        inner[0] = expm(A * tau[0])
-        for j in range(1, m):
-            inner[j] = step @ inner[j - 1]
-        block = np.linalg.matrix_power(step, m)
-        outer = np.empty((int(np.ceil(n / m)), 4, 4))
-        outer[0] = np.eye(4)
-        for i in range(1, len(outer)):
-            outer[i] = block @ outer[i - 1]
-        return np.matmul(outer[:, None], inner[None, :]).reshape(-1, 4, 4)[:n]
-    return np.array([expm(A * s) for s in tau])
+    n = len(A)
+    S = expm(A * step)
+    m = int(np.ceil(np.sqrt(points)))
+    inner = np.empty((m, n, n))
+    inner[0] = np.eye(n)
+    for j in range(1, m):
+        inner[j] = S @ inner[j - 1]
+    block = np.linalg.matrix_power(S, m)
+    outer = np.empty((int(np.ceil(points / m)), n, n))
+    outer[0] = np.eye(n)
+    for i in range(1, len(outer)):
+        outer[i] = block @ outer[i - 1]
+    return np.matmul(outer[:, None], inner[None, :]).reshape(-1, n, n)[:points]
 
 
 def flatness_from_scenario(scenario: Any) -> FlatnessController:
