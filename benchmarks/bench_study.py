@@ -2,6 +2,7 @@
 
 Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
       python benchmarks/bench_study.py --throughput     # run_batch per variant at the chosen steps
+      python benchmarks/bench_study.py --baselines      # each baseline's batch: python vs compiled engine
 
 Prints, for ``study-positioning`` (1000 initial states, seed 0, the compiled batch engine): the
 wall and CPU time of ``run_study`` with ``study.step = "auto"`` (the shipped setting) and with a
@@ -13,6 +14,11 @@ in outcome: the fractions converged and diverged of each variant.
 at the steps the study chooses (paper 0.08 s, damped 0.005 s, planned 0.08 s, and planned at
 the old 0.01 s), with the accuracy check of 16 members: wall, CPU, 100-s runs per wall second
 and the stated relative error.
+
+``--baselines``: ``run_batch`` of LABC and each compiled baseline (``cascade``, ``sigma``,
+``flatness``) from the ``study-positioning`` states over the study's 150 s at a step of 0.02 s,
+on the python and the compiled batch engine in turns: wall times (the prediction of the zeros
+included), their ratio, and whether the two agree on every status.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ import numpy as np
 import labc
 from labc.analysis import study as S
 from labc.simulate import batch as B
+from labc.simulate import closed_loop
 
 
 def _scenario(step):
@@ -84,12 +91,44 @@ def throughput(samples: int, repeats: int) -> None:
               f"completed {record.fraction('completed'):.1%}")
 
 
+def baselines(samples: int, repeats: int) -> None:
+    """Each law's batch on the python and on the compiled batch engine, side by side."""
+    from labc.analysis.compare import scenario_for
+
+    study = labc.load_scenario("study-positioning")
+    states = S.sample_initial_states(S.study_settings(study), samples, seed=0)
+    options = B.BatchOptions(step=0.02, tolerance=1e-2)
+    span = (0.0, study.duration)
+    print(f"run_batch, {samples} members of study-positioning, {span[1]:g} s, RK4 step {options.step:g} s, "
+          f"median of {repeats} (wall s)")
+    print(f"{'controller':10s} {'python':>8s} {'compiled':>9s} {'ratio':>6s}  same statuses  outcomes")
+    for name in ("labc", "cascade", "sigma", "flatness"):
+        loop = closed_loop(scenario_for(study, name))
+        x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+        B.run_batch(loop, x0[:4], span, options, engine="compiled")  # warm-up: the kernel loads
+        walls: dict[str, list[float]] = {"python": [], "compiled": []}
+        records = {}
+        for _ in range(repeats):
+            for engine in walls:
+                start = time.perf_counter()
+                records[engine] = B.run_batch(loop, x0, span, options, engine=engine)
+                walls[engine].append(time.perf_counter() - start)
+        py, co = (float(np.median(walls[e])) for e in ("python", "compiled"))
+        same = bool(np.array_equal(records["python"].status, records["compiled"].status))
+        outcomes = ", ".join(f"{s} {n}" for s, n in zip(*np.unique(records["compiled"].status, return_counts=True)))
+        print(f"{name:10s} {py:8.2f} {co:9.2f} {py / co:6.1f}  {str(same):13s}  {outcomes}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--samples", type=int, default=1000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--throughput", action="store_true", help="run_batch per variant at the chosen steps")
+    parser.add_argument("--baselines", action="store_true", help="each baseline's batch: python vs compiled")
     args = parser.parse_args()
+    if args.baselines:
+        baselines(args.samples, args.repeats)
+        return
     if args.throughput:
         throughput(args.samples, args.repeats)
         return

@@ -89,11 +89,14 @@ def test_what_the_baseline_kernels_do_not_cover_runs_on_the_python_engine():
     limited = labc.simulate(_with("claims-pe-exciting", "cascade", duration=5.0, limits={"u1": 1.0}))
     assert limited.metadata["simulator"]["engine"] == "python"
     assert "wrapped in InputLimits" in limited.metadata["simulator"]["engine_fallback"]
-    for controller in ("cascade", "sigma", "flatness"):  # the batch kernel runs LABC only
+    for controller in ("cascade", "sigma", "flatness"):  # the batch kernel runs them on the chained form only
         loop = closed_loop(_with("paper-positioning", controller))
         check_compilable(loop)
-        with pytest.raises(NotCompilable, match=f"batch engine runs the LABC law, not controller '{controller}'"):
-            check_compilable(loop, batch=True)
+        check_compilable(loop, batch=True)
+        machine = closed_loop(_with("ppr-park", controller))
+        check_compilable(machine)
+        with pytest.raises(NotCompilable, match="batch engine runs the chained form, not plant 'ppr'"):
+            check_compilable(machine, batch=True)
     flat = labc.simulate(_with("paper-tracking", "flatness", duration=5.0))
     assert flat.metadata["simulator"]["engine"] == "compiled" and flat.metadata["simulator"]["engine_fallback"] is None
     limited = labc.simulate(_with("claims-pe-exciting", "flatness", duration=5.0, limits={"u2": 1.0}))

@@ -62,6 +62,44 @@ def test_tracking_batch_agrees_and_reports_every_step(study_case):
     assert sum(steps) == 2000
 
 
+@pytest.mark.parametrize("controller,expected", [
+    ("cascade", {"completed"}),  # no denominator: nothing to judge
+    ("sigma", {"completed", "singular", "diverged"}),  # zeros of xi1 found as sign changes, not predicted
+    ("flatness", {"singular"}),  # zeros of u1 predicted, then judged
+])
+def test_baselines_on_the_compiled_batch_engine_agree_with_the_python_engine(study_case, controller, expected):
+    from labc.analysis.compare import scenario_for
+
+    sc, settings, _ = study_case
+    variant = scenario_for(sc, controller)
+    loop = closed_loop(variant)
+    states = S.sample_initial_states(settings, 120, seed=0)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    options = BatchOptions(step=0.02, tolerance=1e-2)
+    python = run_batch(loop, x0, (0.0, 40.0), options, engine="python")
+    compiled = run_batch(loop, x0, (0.0, 40.0), options, engine="compiled")
+    assert compiled.simulator["engine"] == "compiled" and python.simulator["engine"] == "python"
+    _compare(python, compiled, rel=1e-9, abs_=1e-13)
+    assert set(python.status) == expected  # the sample meets every outcome the law has here
+
+
+def test_baselines_track_on_the_compiled_batch_engine_as_on_the_python_engine():
+    from labc.analysis.compare import scenario_for
+
+    sc = labc.load_scenario("paper-tracking")
+    rng = np.random.default_rng(1)
+    for controller in ("cascade", "flatness"):
+        loop = closed_loop(scenario_for(sc, controller))
+        chained = np.array(sc.initial_state, dtype=float) + rng.normal(0.0, 0.05, (8, 6))
+        x0 = loop.initial_state(0.0, loop.plant.from_chained(chained))
+        options = BatchOptions(step=0.005, rtol=sc.simulation.rtol, atol=sc.simulation.atol)
+        python = run_batch(loop, x0, (0.0, 20.0), options, engine="python")
+        compiled = run_batch(loop, x0, (0.0, 20.0), options, engine="compiled")
+        assert compiled.simulator["engine"] == "compiled"
+        # Time-varying references: the kernel's interpreter and NumPy round sin and cos apart.
+        _compare(python, compiled, rel=1e-8, abs_=1e-11)
+
+
 def test_batch_of_one_equals_a_loop_of_single_batches(study_case):
     sc, settings, options = study_case
     states = S.sample_initial_states(settings, 6, seed=5)

@@ -4,13 +4,15 @@
 returns the same :class:`~labc.simulate.batch.BatchRecord`. Each member is integrated on
 its own (``numba.prange`` over members: the cores share the batch), with the same
 classical RK4 step as the python batch engine, the law and the plant of the compiled
-continuous engine (:mod:`labc.compiled.kernels`, :mod:`labc.compiled.loops`), and after
+continuous engine (:mod:`labc.compiled.kernels`, :mod:`labc.compiled.loops`: LABC and every
+compiled baseline, on the chained form), and after
 every step its signals folded into its summary by the summary metrics' one row rule
 (:func:`labc.analysis.summary_core.summary_row`). No time series is kept.
 
 What is not arithmetic of a step is decided in Python by the python batch engine's own
-functions: a member whose step reaches its next predicted zero of the denominator, or
-whose state or input runs away, is handed back; the shared crossing analysis judges the
+functions: a member whose step reaches its next predicted zero of the denominator (or,
+for a law whose zeros are not predicted, the sigma-process's, whose denominator changed
+sign over the step), or whose state or input runs away, is handed back; the shared crossing analysis judges the
 zero (the member stops as ``singular`` or goes on with the step), and the shared
 divergence rule decides between ``diverged`` and the approach to a zero. So both batch
 engines give the same statuses, stop times and zeros, and the same metrics.
@@ -28,34 +30,64 @@ import numpy as np
 
 from labc.compiled import kernels as K
 from labc.compiled.interrupts import deferred_interrupt
-from labc.compiled.loops import chained_derivative, labc_chained_rhs_direct
+from labc.compiled.loops import chained_derivative, chained_rhs_direct
 from labc.compiled.programs import NotCompilable
 from labc.analysis.summary_core import summary_row
 
 # Member codes: what a member's loop is doing, and why it handed back.
-RUNNING, DONE, AT_ZERO, RUNAWAY, RESUME, STOPPED, START = range(7)
+RUNNING, DONE, AT_ZERO, RUNAWAY, RESUME, STOPPED, START, SIGN_CHANGE = range(8)
 
 #: The signals the kernel computes at a step end, by name (the columns of a chained-form run).
+#: Slot 8 is the law's denominator under its own name (LABC's D, the sigma-process's xi1, the
+#: flatness law's u1), slots 9 and 10 LABC's N and xi2_ez.
 SIGNAL_INDEX = {name: i for i, name in enumerate(
     ("xi1", "xi2", "xi3", "xi1_dot", "xi2_dot", "xi3_dot", "u1", "u2", "D", "N", "xi2_ez",
      "e1", "e2", "e3", "xi1_ref", "xi2_ref", "xi3_ref"))}
 _N_SIGNALS = len(SIGNAL_INDEX)
+DENOMINATOR = SIGNAL_INDEX["D"]
+#: The signals each law gives the summaries besides the states, inputs, errors and references.
+LAW_SIGNALS = {"labc": {"D": DENOMINATOR, "N": 9, "xi2_ez": 10}, "cascade": {},
+               "sigma": {"sigma_xi1": DENOMINATOR}, "flatness": {"flat_D": DENOMINATOR}}
+#: The programs (``labc.compiled.programs.ReferencePrograms.layout``) the summary's references
+#: are read from, in the order of the kernel's ``ref_slots``.
+REFERENCE_SLOTS = (("xi1", 0), ("xi1", 2), ("xi3", 0), ("xi3", 2), ("xi2", 0))
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def _signals(t, x, fp, ip, sig, f):
+# Each law is inlined once into _signals (called once a step) and once into the one call site of
+# the right-hand side in _member: every copy of the four laws (and of the interpreter inside them)
+# costs compile time, minutes for a dozen copies.
+@numba.njit(cache=True, error_model="numpy")
+def _signals(law, t, x, fp, ip, ref_slots, sig, f):
     """The loop at a step end: its derivative into ``f`` and its signals into ``sig`` (SIGNAL_INDEX)."""
-    D, N, z, u1, u2 = K.labc_chained_signals(t, x, fp, ip)
+    nan = np.nan
+    if law == K.LAW_LABC:
+        D, N, z, u1, u2 = K.labc_chained_signals(t, x, fp, ip)
+        sig[8], sig[9], sig[10] = D, N, z
+    elif law == K.LAW_CASCADE:
+        u1, u2 = K.cascade_chained(t, x, fp, ip)
+        sig[8], sig[9], sig[10] = nan, nan, nan
+    elif law == K.LAW_SIGMA:
+        u1, u2 = K.sigma_chained(t, x, fp, ip)
+        sig[8], sig[9], sig[10] = x[0], nan, nan
+    else:  # flatness: its own states are u1 and u1'
+        u1, u2, N, w = K.flatness_chained(t, x, fp, ip)
+        sig[8], sig[9], sig[10] = u1, nan, nan
+        f[6] = x[7]
+        f[7] = w
     chained_derivative(x, u1, u2, f)
     for i in range(6):
         sig[i] = x[i]
-    sig[6], sig[7], sig[8], sig[9], sig[10] = u1, u2, D, N, z
+    sig[6], sig[7] = u1, u2
+    K.refresh_references(t, fp, ip)  # nothing to do after a law that read them at t
     r = K.F_SCRATCH
-    r1, r3 = fp[r], fp[r + 5]
+    r1, r3 = fp[r + ref_slots[0]], fp[r + ref_slots[2]]
     if fp[K.F_XI2_GIVEN] > 0.5:
-        r2 = K.reference_value(ip, fp, K.XI2_PROGRAM, t)
-    else:  # xi2_ref = xi3_ref'' / xi1_ref'', NaN where undefined (ChainedForm.xi2_from_flat)
-        r2 = fp[r + 7] / fp[r + 2] if fp[r + 2] != 0.0 else np.nan
+        r2 = K.reference_value(ip, fp, ref_slots[4], t)
+    elif ref_slots[1] >= 0 and ref_slots[3] >= 0:  # xi2_ref = xi3_ref'' / xi1_ref'', NaN where undefined
+        d = fp[r + ref_slots[1]]
+        r2 = fp[r + ref_slots[3]] / d if d != 0.0 else nan
+    else:
+        r2 = nan
     sig[11], sig[12], sig[13] = r1 - x[0], r2 - x[1], r3 - x[2]
     sig[14], sig[15], sig[16] = r1, r2, r3
 
@@ -67,17 +99,24 @@ def _fold(acc, t, sig, row_index, row, counts, bands):
     summary_row(acc, t, row, counts[0], counts[1], counts[2], counts[3], bands[0], bands[1], bands[2])
 
 
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _signs_differ(d0, d1):
+    """The denominator changed sign over the step (finite values; the python engine judges the zero)."""
+    return d0 == d0 and d1 == d1 and np.sign(d0) != np.sign(d1)
+
+
 @numba.njit(cache=True, error_model="numpy")
-def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-            row_index, counts, bands):
+def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound, acc,
+            row_index, counts, bands, ref_slots):
     """Advance member ``b`` up to step ``k_end`` or until it hands back (see the module docstring)."""
     sig = np.empty(_N_SIGNALS)
     row = np.empty(row_index.shape[0])
     x = X[b]
     f = F[b]
     c = code[b]
+    law = int(fp[b, K.F_LAW])
     if c == START:
-        _signals(t0, x, fp[b], ip, sig, f)
+        _signals(law, t0, x, fp[b], ip, ref_slots, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
@@ -89,7 +128,7 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
         k = k_now[b]
         t = t0 + (k + 1) * h
         x[:] = XN[b]
-        _signals(t, x, fp[b], ip, sig, f)
+        _signals(law, t, x, fp[b], ip, ref_slots, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
@@ -99,26 +138,25 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
         code[b] = RUNNING
     if code[b] != RUNNING:
         return
-    k1 = np.empty(6)
-    k2 = np.empty(6)
-    k3 = np.empty(6)
-    k4 = np.empty(6)
-    xs = np.empty(6)
+    n = x.shape[0]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    xs = np.empty(n)
     fpb, ipb = fp[b], ip
     k = k_now[b]
     while k < k_end and k < n_steps:
         t = t0 + k * h
         k1[:] = f
-        for i in range(6):
-            xs[i] = x[i] + h / 2 * k1[i]
-        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k2)
-        for i in range(6):
-            xs[i] = x[i] + h / 2 * k2[i]
-        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k3)
-        for i in range(6):
-            xs[i] = x[i] + h * k3[i]
-        labc_chained_rhs_direct(t + h, xs, fpb, ipb, k4)
-        for i in range(6):
+        for stage in range(3):  # k2, k3, k4 at t + h/2, t + h/2, t + h: one call site of the law
+            offset = h if stage == 2 else h / 2
+            before = k1 if stage == 0 else (k2 if stage == 1 else k3)
+            after = k2 if stage == 0 else (k3 if stage == 1 else k4)
+            for i in range(n):
+                xs[i] = x[i] + offset * before[i]
+            chained_rhs_direct(law, t + offset, xs, fpb, ipb, after)
+        for i in range(n):
             xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
         if k > 0:
             H[b, 2] = H[b, 0]
@@ -131,8 +169,14 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
             k_now[b] = k
             code[b] = AT_ZERO
             return
+        _signals(law, t + h, xs, fpb, ipb, ref_slots, sig, f)
+        if scan_signs and _signs_differ(DH[b, 0], sig[8]):  # an unpredicted zero: judged in Python
+            XN[b] = xs
+            DH[b, 1] = sig[8]
+            k_now[b] = k
+            code[b] = SIGN_CHANGE
+            return
         x[:] = xs
-        _signals(t + h, x, fpb, ipb, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             k_now[b] = k
@@ -146,13 +190,13 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                    row_index, counts, bands):
+def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound,
+                    acc, row_index, counts, bands, ref_slots):
     """Every member that is running (or resuming) up to step ``k_end``, over all cores."""
     for b in numba.prange(X.shape[0]):
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
-            _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                    row_index, counts, bands)
+            _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound,
+                    acc, row_index, counts, bands, ref_slots)
 
 
 def kernels_cached() -> bool:
@@ -177,10 +221,11 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     Raises
     ------
     NotCompilable
-        The loop has no compiled form, or its zeros cannot be predicted.
+        The loop has no compiled form.
     """
     from labc.analysis.metrics import SETTLING_FRACTION, RunSummary
-    from labc.compiled.engine import compiled_parameters
+    from labc.compiled.engine import compiled_law, compiled_parameters
+    from labc.compiled.programs import reference_layout
     from labc.outcome import Status
     from labc.simulate import batch as PB
 
@@ -189,31 +234,37 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     B = x.shape[0]
     fp, ip = compiled_parameters(loop, members=B)
     summary = RunSummary.for_loop(loop, (B,), options.tolerance)
-    missing = [n for n in summary.row_names if n not in SIGNAL_INDEX]
+    law = compiled_law(loop.controller)
+    signal_index = {**{n: i for n, i in SIGNAL_INDEX.items() if i < 8 or i > 10}, **LAW_SIGNALS[law]}
+    missing = [n for n in summary.row_names if n not in signal_index]
     if missing:
         raise NotCompilable(f"signals {missing} have no compiled form")
+    layout = reference_layout(K.LAW_REFERENCE_ORDERS[law])
+    ref_slots = np.array([layout.index(s) if s in layout else -1 for s in REFERENCE_SLOTS], dtype=np.int64)
     info = loop.controller.singularity
     bounded = info is None or info.bounded
     t0, t1 = float(t_span[0]), float(t_span[1])
     n_steps = max(1, int(np.ceil((t1 - t0) / options.step - 1e-9)))
     h = (t1 - t0) / n_steps
-    if predicted is None:
+    if predicted is None and info is not None:
         predicted = PB.member_zeros(loop, x, t0, t1)
-    if predicted is None:
-        raise NotCompilable("the zeros of the denominator are not predicted for this loop")
+    # Zeros of the denominator: predicted (judged when a step reaches one), else found as sign
+    # changes between step ends (the python batch engine's two ways); none for a law without one.
+    scan_signs = info is not None and predicted is None
     fp[:, K.F_BOUND] = options.divergence_bound
     next_zero = np.zeros(B, dtype=int)
-    zero_time = np.array([zs[0].time if zs else np.inf for zs in predicted])
+    zero_time = np.array([zs[0].time if zs else np.inf for zs in predicted] if predicted is not None
+                         else np.full(B, np.inf))
     seen: list[list] = [[] for _ in range(B)]
     status = np.full(B, Status.COMPLETED.value, dtype=object)
     stop_time = np.full(B, np.nan)
     quantity = np.full(B, None, dtype=object)
     F, U, XN = np.zeros_like(x), np.zeros((B, 2)), np.zeros_like(x)
-    H, DH = np.zeros((B, 4, 6)), np.zeros((B, 2))
+    H, DH = np.zeros((B, 4, x.shape[1])), np.zeros((B, 2))
     code = np.full(B, START, dtype=np.int64)
     k_now = np.zeros(B, dtype=np.int64)
     acc = summary.accumulator
-    row_index = np.array([SIGNAL_INDEX[n] for n in summary.row_names], dtype=np.int64)
+    row_index = np.array([signal_index[n] for n in summary.row_names], dtype=np.int64)
     counts = np.array(summary.counts, dtype=np.int64)
     bands = np.array([SETTLING_FRACTION, summary.floor, summary.tolerance])
     names = (*loop.state_names, *loop.plant.input_names)
@@ -250,6 +301,13 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                                None if k < 0 else history(k == 0), bounded, options, t_bad,
                                np.concatenate([x[i], U[i]]), names)
             code[i] = STOPPED
+        changed = code == SIGN_CHANGE
+        if changed.any():
+            alive = changed.copy()
+            PB._sign_changes(loop, DH[:, 0], DH[:, 1], seen, alive, status, stop_time, quantity, t0 + k_now * h, h,
+                             H[:, 0], XN, bounded, options)
+            code[changed & alive] = RESUME  # no zero there, or one the law passes
+            code[changed & ~alive] = STOPPED  # singular: the state stays the one before the step
 
     slices = max(1, min(200, n_steps))
     per_slice = -(-n_steps // slices)
@@ -262,9 +320,9 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
             while True:
                 with deferred_interrupt() if first else contextlib.nullcontext():
                     first = False
-                    advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
-                                    options.divergence_bound, acc, row_index, counts, bands)
-                if not np.any((code == AT_ZERO) | (code == RUNAWAY)):
+                    advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs,
+                                    t0, h, options.divergence_bound, acc, row_index, counts, bands, ref_slots)
+                if not np.any((code == AT_ZERO) | (code == RUNAWAY) | (code == SIGN_CHANGE)):
                     break
                 hand_back()
             if progress is not None:
@@ -273,7 +331,7 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                     progress(done)
                     reported = k_end
     except KeyboardInterrupt:
-        running = np.isin(code, (RUNNING, START, RESUME, AT_ZERO, RUNAWAY))
+        running = np.isin(code, (RUNNING, START, RESUME, AT_ZERO, RUNAWAY, SIGN_CHANGE))
         status[running] = Status.INTERRUPTED.value
         stop_time[running] = t0 + np.maximum(k_now[running], 0) * h
         code[running] = STOPPED

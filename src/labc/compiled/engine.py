@@ -110,7 +110,7 @@ def check_compilable(loop: ClosedLoop, method: str = "DOP853", batch: bool = Fal
     method : str
         The integration method of the run.
     batch : bool
-        For the compiled batch engine (one epsilon per member allowed; the LABC law only).
+        For the compiled batch engine (the chained form only; one LABC epsilon per member allowed).
     """
     if method != "DOP853":
         raise NotCompilable(f"the compiled engine integrates with DOP853, not {method}")
@@ -145,8 +145,6 @@ def check_compilable(loop: ClosedLoop, method: str = "DOP853", batch: bool = Fal
         raise NotCompilable(f"the compiled {law} kernel integrates {LAW_STATES[law]} states, the loop has "
                             f"{loop.n_states} ({', '.join(loop.state_names)})")
     if law in BASELINES:
-        if batch:
-            raise NotCompilable(f"the compiled batch engine runs the LABC law, not controller {law!r}")
         if law == "cascade" and loop.references.xi2 is None:
             raise NotCompilable("controller 'cascade' is compiled for references that give xi2; here xi2_ref is "
                                 "derived from xi1_ref and xi3_ref")
@@ -195,9 +193,8 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
     loop : ClosedLoop
         The closed loop.
     members : int, optional
-        A batch of this many members (LABC only): fparams gets one row per member (batched
-        references and epsilon give each its own values); iparams, the same programs for all,
-        one row.
+        A batch of this many members: fparams gets one row per member (batched references
+        and LABC's epsilon give each its own values); iparams, the same programs for all, one row.
     """
     check_compilable(loop, batch=members is not None)
     from labc.compiled import kernels as K  # Numba is imported only for a loop that compiles
@@ -217,7 +214,9 @@ def compiled_parameters(loop: ClosedLoop, members: int | None = None) -> tuple[n
     ops[1::2] = np.where(uses_const, ops[1::2] + K.F_HEADER, ops[1::2])  # constants sit after the header
     # Programs that read the time are run at every evaluation; the others are filled in once.
     # LABC: xi2_ref and its derivatives enter the law with the planned rule only (zeros otherwise).
-    law_programs = K.XI2_PROGRAM if law == "labc" and c.law.sacrificed != "planned" else n_programs
+    # The other laws read xi2_ref only when it is their input (the cascade law); sigma reads no reference.
+    reads_xi2 = law == "cascade" or (law == "labc" and c.law.sacrificed == "planned")
+    law_programs = n_programs if reads_xi2 else programs.layout.index(("xi2", 0))
     reads_time = np.isin(programs.ops[0::2], (TIME, TRUNC, UNTIL))
     starts = programs.bounds // 2  # instruction index of each program's start (no program is empty)
     varying = [p for p in range(law_programs) if reads_time[starts[p]:starts[p + 1]].any()]

@@ -15,11 +15,13 @@ import numba
 import numpy as np
 
 from labc.analysis.closed_form import solution_terms
+from labc.controllers.flatness import denominator_terms as flatness_terms
 from labc.controllers.labc import denominator_terms
 
 _jit = numba.njit(cache=True, error_model="numpy")
 _solution_terms = _jit(solution_terms)
 _denominator_terms = _jit(denominator_terms)
+_flatness_terms = _jit(flatness_terms)
 
 
 @_jit
@@ -145,3 +147,21 @@ def planned_denominator_grid(phi, phi_d, phi_dd, t, coefficients, scale, horizon
         for i in range(n):
             e, ed, _, mag_e, mag_ed = _solution_terms(k10, k11, a, b, phi[i], phi_d[i], phi_dd[i])
             out[i], out_noise[i] = _denominator_terms(rd[i], rm[i], e, ed, mag_e, mag_ed, k10, k11)
+
+
+@_jit
+def flatness_denominator_grid(phi, r2, e0, factor, values, noise):
+    """The flatness law's u1 and its rounding level for R members on one grid.
+
+    ``phi`` (n, 4): row 2 of the flow of the xi1 error equation at each grid time; ``r2`` (n,):
+    xi1_ref''; ``e0`` (R, 4): each member's initial xi1 error and its derivatives 1..3. Writes
+    ``values`` and ``noise`` (R, n) with the arithmetic of
+    :func:`labc.controllers.flatness.denominator_terms`.
+    """
+    R, n = values.shape
+    for r in range(R):
+        a0, a1, a2, a3 = e0[r, 0], e0[r, 1], e0[r, 2], e0[r, 3]
+        out, out_noise = values[r], noise[r]
+        for i in range(n):
+            out[i], out_noise[i] = _flatness_terms(phi[i, 0], phi[i, 1], phi[i, 2], phi[i, 3], a0, a1, a2, a3, r2[i],
+                                                   factor)

@@ -185,11 +185,14 @@ F_SCRATCH = F_MODEL + PLANT_FIELDS
 LEFT_REGION = 3
 #: At most this many programs (LABC's 13: xi1_ref and derivatives 1..4, xi3_ref and 1..4, xi2_ref and 1..2).
 N_PROGRAMS = 13
-#: The reference programs each law reads, in this order (the k-th derivative of each name).
+#: The reference programs of each law, in this order (the k-th derivative of each name): the ones
+#: it reads, then the ones only a batch's summary reads (its errors e1..e3 need xi1_ref, xi3_ref
+#: and xi2_ref, given or xi3_ref'' / xi1_ref''); the engine runs those only when asked
+#: (``labc.compiled.engine.compiled_parameters``).
 REFERENCE_ORDERS = {"xi1": 4, "xi3": 4, "xi2": 2}
 CASCADE_REFERENCE_ORDERS = {"xi1": 2, "xi3": 1, "xi2": 2}
-SIGMA_REFERENCE_ORDERS: dict[str, int] = {}
-FLATNESS_REFERENCE_ORDERS = {"xi1": 4, "xi3": 4}
+SIGMA_REFERENCE_ORDERS = {"xi1": 2, "xi3": 2, "xi2": 0}
+FLATNESS_REFERENCE_ORDERS = {"xi1": 4, "xi3": 4, "xi2": 0}
 LAW_REFERENCE_ORDERS = {"labc": REFERENCE_ORDERS, "cascade": CASCADE_REFERENCE_ORDERS,
                         "sigma": SIGMA_REFERENCE_ORDERS, "flatness": FLATNESS_REFERENCE_ORDERS}
 #: Where the stack starts, and the constants (after the reference values and the stack).

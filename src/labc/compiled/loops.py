@@ -21,7 +21,8 @@ from typing import Any
 import numba
 
 from labc.compiled.dop853 import CHECK_SIGNATURE, RHS_SIGNATURE, SCAN_SIGNATURE
-from labc.compiled.kernels import F_BOUND, F_GUARD, _labc_chained, runs_away, cascade_chained, flatness_chained, sigma_chained
+from labc.compiled.kernels import (F_BOUND, F_GUARD, LAW_CASCADE, LAW_LABC, LAW_SIGMA, _labc_chained, runs_away,
+                                   cascade_chained, flatness_chained, sigma_chained)
 
 _options = dict(cache=True, error_model="numpy")
 _inline = numba.njit(inline="always", **_options)
@@ -62,10 +63,6 @@ def _labc_chained_check(t, y, f, fp, ip):
         if not abs(N) < guard * abs(D):
             return 2
     return 0
-
-
-#: The LABC right-hand side for kernels that call it directly (inlined into them: the batch kernel).
-labc_chained_rhs_direct = _inline(_labc_chained_rhs)
 
 
 # -- cascade (no singularity) ------------------------------------------------------------------
@@ -116,6 +113,26 @@ def _flatness_chained_check(t, y, f, fp, ip):
         if not abs(N) < guard * abs(u1):
             return 2
     return 0
+
+
+# The right-hand sides for kernels that call them directly (inlined into them: the batch kernel).
+labc_chained_rhs_direct = _inline(_labc_chained_rhs)
+_cascade_rhs_direct = _inline(_cascade_chained_rhs)
+_sigma_rhs_direct = _inline(_sigma_chained_rhs)
+_flatness_rhs_direct = _inline(_flatness_chained_rhs)
+
+
+@_inline
+def chained_rhs_direct(law, t, y, fp, ip, out):
+    """The chained form driven by the law of code ``law`` (``labc.compiled.kernels.LAW_CODES``), inlined."""
+    if law == LAW_LABC:
+        labc_chained_rhs_direct(t, y, fp, ip, out)
+    elif law == LAW_CASCADE:
+        _cascade_rhs_direct(t, y, fp, ip, out)
+    elif law == LAW_SIGMA:
+        _sigma_rhs_direct(t, y, fp, ip, out)
+    else:
+        _flatness_rhs_direct(t, y, fp, ip, out)
 
 
 _LAWS = {"labc": (_labc_chained_rhs, _labc_chained_check),

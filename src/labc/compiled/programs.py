@@ -232,6 +232,11 @@ class ReferencePrograms:
     layout: tuple[tuple[str, int], ...]
 
 
+def reference_layout(orders: dict[str, int]) -> tuple[tuple[str, int], ...]:
+    """The (reference, derivative) of each program :func:`compile_references` makes for ``orders``, in order."""
+    return tuple((name, k) for name, order in orders.items() for k in range(order + 1))
+
+
 def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
     """Programs for derivatives ``0..orders[name]`` of each reference a controller reads.
 
@@ -243,7 +248,6 @@ def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
     ops: list[int] = []
     consts: list[float] = []
     bounds = [0]
-    layout = []
     for name, order in orders.items():
         ref = references.get(name)
         for k in range(order + 1):
@@ -260,7 +264,6 @@ def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
             ops += prog.ops
             consts = prog.consts
             bounds.append(len(ops))
-            layout.append((name, k))
     rows = {np.shape(c)[0] for c in consts if np.ndim(c)}
     if len(rows) > 1:
         raise NotCompilable(f"references batched with different sizes {sorted(rows)}")
@@ -270,4 +273,4 @@ def compile_references(references, orders: dict[str, int]) -> ReferencePrograms:
     else:
         table = np.array(consts if consts else [0.0], dtype=np.float64)
     return ReferencePrograms(ops=np.array(ops, dtype=np.int64), bounds=np.array(bounds, dtype=np.int64),
-                             consts=table, layout=tuple(layout))
+                             consts=table, layout=reference_layout(orders))

@@ -199,19 +199,21 @@ class FlatnessController(Controller):
             if cache.get("t") is t:  # the scan grid: its flows and xi1_ref'' once for every block of members
                 phi, r2 = cache["phi"], cache["r2"]
             else:
-                phi = flows(t - t0)[..., 2, :]
+                phi = flows.row(t - t0, 2)
                 r2 = np.asarray(ref1.derivatives(t, 2)[2], dtype=float)
                 if t.ndim == 1:
                     cache["t"], cache["phi"], cache["r2"] = t, phi, r2
             e = e0[rows]
-            if t.ndim == 1:
-                phi = phi[None]
+            if t.ndim == 1:  # a grid shared by the members: compiled, the same floats
+                from labc.compiled.grids import flatness_denominator_grid
+
+                values, noise = np.empty((len(e), len(t))), np.empty((len(e), len(t)))
+                flatness_denominator_grid(np.ascontiguousarray(phi), np.ascontiguousarray(np.broadcast_to(r2, t.shape)),
+                                          np.ascontiguousarray(e), ERROR_FACTOR * EPS, values, noise)
+                return values, noise
             e = e[:, None, :]
-            # Term by term (no BLAS sum): the floats of a member do not depend on its batch.
-            e2 = ((phi[..., 0] * e[..., 0] + phi[..., 1] * e[..., 1]) + phi[..., 2] * e[..., 2]) + phi[..., 3] * e[..., 3]
-            size = ((np.abs(phi[..., 0]) * np.abs(e[..., 0]) + np.abs(phi[..., 1]) * np.abs(e[..., 1]))
-                    + np.abs(phi[..., 2]) * np.abs(e[..., 2])) + np.abs(phi[..., 3]) * np.abs(e[..., 3])
-            return r2 - e2, ERROR_FACTOR * EPS * (np.abs(r2) + size)
+            return denominator_terms(*(phi[..., j] for j in range(4)), *(e[..., j] for j in range(4)), r2,
+                                     ERROR_FACTOR * EPS)
 
         def along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             times = np.where(valid, np.asarray(times, dtype=float), t0)
@@ -235,8 +237,21 @@ class FlatnessController(Controller):
         return f"FlatnessController(a={self.a}, b={self.b})"
 
 
+def denominator_terms(p0, p1, p2, p3, e0, e1, e2, e3, r2, factor):
+    """u1 = xi1_ref'' - e1'' and its rounding level, from row 2 of the flow ``(p0, ..., p3)`` and the
+    initial xi1 error and its derivatives ``(e0, ..., e3)``: ``(u1, factor (abs(r2) + sum abs(p_j e_j)))``.
+
+    Plain arithmetic, summed term by term (no BLAS): NumPy calls it on arrays and
+    :func:`labc.compiled.grids.flatness_denominator_grid` compiles it for scalars, with the
+    same floats.
+    """
+    e1dd = ((p0 * e0 + p1 * e1) + p2 * e2) + p3 * e3
+    size = ((abs(p0) * abs(e0) + abs(p1) * abs(e1)) + abs(p2) * abs(e2)) + abs(p3) * abs(e3)
+    return r2 - e1dd, factor * (abs(r2) + size)
+
+
 class CompanionFlows:
-    """``expm(A tau)`` of one matrix at many times ``tau`` in ``[0, span]``, evaluated together.
+    """Rows of ``expm(A tau)`` of one matrix at many times ``tau`` in ``[0, span]``, evaluated together.
 
     The flow at the nearest point of an even grid of ``points`` (powers of one step's flow,
     :func:`_grid_flows`), times a Taylor series of ``expm(A delta)`` for the rest ``delta``
@@ -258,8 +273,13 @@ class CompanionFlows:
         self.grid = _grid_flows(self.A, self.step, points) if span > 0 else np.eye(len(self.A))[None]
         self.norm = float(np.max(np.sum(np.abs(self.A), axis=0)))
 
-    def __call__(self, tau: np.ndarray) -> np.ndarray:
-        """The flows at the times ``tau`` (any shape): shape ``tau.shape + A.shape``."""
+    def row(self, tau: np.ndarray, i: int) -> np.ndarray:
+        """Row ``i`` of the flows at the times ``tau`` (any shape): shape ``tau.shape + (n,)``.
+
+        The row of the series is summed term by term, ``e_i^T (A delta)^j / j!`` from the one
+        before times ``A`` (a product with the shared matrix for all times at once), then
+        multiplied by the grid's flow: no product of two matrices per time.
+        """
         from scipy.linalg import expm
 
         tau = np.asarray(tau, dtype=float)
@@ -267,16 +287,19 @@ class CompanionFlows:
             k = np.clip(np.rint(tau / self.step), 0, len(self.grid) - 1).astype(np.intp)
         else:
             k = np.zeros(tau.shape, dtype=np.intp)
-        delta = tau - k * self.step
+        delta = (tau - k * self.step).reshape(-1)
         n = len(self.A)
-        M = self.A * delta[..., None, None]
-        near = np.broadcast_to(np.eye(n), M.shape).copy()
-        for j in range(self.ORDER, 0, -1):  # Horner: I + M (I + M/2 (I + M/3 (...)))
-            near = np.eye(n) + (M / j) @ near
-        far = np.abs(delta) * self.norm > self.THETA
-        for index in zip(*np.nonzero(far)):
-            near[index] = expm(self.A * delta[index])
-        return near @ self.grid[k]
+        term = np.zeros((delta.size, n))
+        term[:, i] = 1.0
+        near = term.copy()
+        for j in range(1, self.ORDER + 1):
+            term = (term @ self.A) * (delta / j)[:, None]
+            near += term
+        for index in np.flatnonzero(np.abs(delta) * self.norm > self.THETA):  # outside the series' reach
+            near[index] = expm(self.A * delta[index])[i]
+        flows = self.grid[k.reshape(-1)]
+        out = np.einsum("ma,mab->mb", near, flows)
+        return out.reshape(tau.shape + (n,))
 
 
 def _grid_flows(A: np.ndarray, step: float, points: int) -> np.ndarray:

@@ -421,8 +421,9 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                     _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity,
                                    (t, h, x, k1, previous, step, step_new), bounded, options)
                 else:
-                    _sign_changes(loop, step, step_new, seen, alive, status, stop_time, quantity, t, h, x, x_new,
-                                  bounded, options)
+                    _sign_changes(loop, step.evaluation.signals[info.denominator],
+                                  step_new.evaluation.signals[info.denominator], seen, alive, status, stop_time,
+                                  quantity, t, h, x, x_new, bounded, options)
                 # A member stopped at a zero in this step keeps its state from before the zero.
                 newly = (status == Status.SINGULAR.value) & (stop_time >= t)
                 x_new[newly] = x[newly]
@@ -565,16 +566,20 @@ def _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quan
     quantity[i] = first_bad(names, values, options.divergence_bound)[0]
 
 
-def _sign_changes(loop, step, step_new, seen, alive, status, stop_time, quantity, t, h, x, x_new, bounded,
+def _sign_changes(loop, d0, d1, seen, alive, status, stop_time, quantity, t, h, x, x_new, bounded,
                   options) -> None:
-    """Zeros of the denominator between step ends (controllers without a prediction)."""
+    """Zeros of the denominator between step ends (controllers without a prediction).
+
+    ``d0, d1``: each member's denominator at the step's start and end; ``t``: the step's start,
+    one for all members or one per member (the compiled batch engine's members each have theirs).
+    """
     info = loop.controller.singularity
-    d0 = np.asarray(step.evaluation.signals[info.denominator], dtype=float)
-    d1 = np.asarray(step_new.evaluation.signals[info.denominator], dtype=float)
+    d0, d1 = np.asarray(d0, dtype=float), np.asarray(d1, dtype=float)
+    starts = np.broadcast_to(np.asarray(t, dtype=float), d0.shape)
     definite = (np.abs(d0) > rounding(d0)) & (np.abs(d1) > rounding(d1))
     for i in np.flatnonzero(alive & definite & (np.sign(d0) != np.sign(d1))):
         s = d0[i] / (d0[i] - d1[i])
-        tc = t + s * h
+        tc = starts[i] + s * h
         z = Zero("crossing", float(tc), float(tc), slope=float((d1[i] - d0[i]) / h))
         zj = judge(loop, z, tc, x[i] + s * (x_new[i] - x[i]), options.rtol, options.atol,
                    references=loop.references.member(i))
