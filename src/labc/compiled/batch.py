@@ -30,7 +30,7 @@ import numpy as np
 
 from labc.compiled import kernels as K
 from labc.compiled.interrupts import deferred_interrupt
-from labc.compiled.loops import chained_derivative, chained_rhs_direct
+from labc.compiled.loops import baseline_rhs_direct, chained_derivative, labc_chained_rhs_direct
 from labc.compiled.programs import NotCompilable
 from labc.analysis.summary_core import summary_row
 
@@ -53,43 +53,58 @@ LAW_SIGNALS = {"labc": {"D": DENOMINATOR, "N": 9, "xi2_ez": 10}, "cascade": {},
 REFERENCE_SLOTS = (("xi1", 0), ("xi1", 2), ("xi3", 0), ("xi3", 2), ("xi2", 0))
 
 
-# Each law is inlined once into _signals (called once a step) and once into the one call site of
-# the right-hand side in _member: every copy of the four laws (and of the interpreter inside them)
-# costs compile time, minutes for a dozen copies.
-@numba.njit(cache=True, error_model="numpy")
-def _signals(law, t, x, fp, ip, ref_slots, sig, f):
-    """The loop at a step end: its derivative into ``f`` and its signals into ``sig`` (SIGNAL_INDEX)."""
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _reference_signals(t, x, fp, ip, p_xi1, p_xi1_dd, p_xi3, p_xi3_dd, p_xi2, sig):
+    """The references and errors into ``sig[11:17]``, from the programs of the given indices (-1: none).
+
+    The programs the law reads were run at ``t`` by the law; xi2_ref, when given, is run here
+    (the law reads it only with the planned rule, or as the cascade law's input).
+    """
+    K.refresh_references(t, fp, ip)  # nothing to do after a law that read them at t
+    r = K.F_SCRATCH
+    r1, r3 = fp[r + p_xi1], fp[r + p_xi3]
+    if fp[K.F_XI2_GIVEN] > 0.5:
+        r2 = K.reference_value(ip, fp, p_xi2, t)
+    elif p_xi1_dd >= 0 and p_xi3_dd >= 0:  # xi2_ref = xi3_ref'' / xi1_ref'', NaN where undefined
+        d = fp[r + p_xi1_dd]
+        r2 = fp[r + p_xi3_dd] / d if d != 0.0 else np.nan
+    else:
+        r2 = np.nan
+    sig[11], sig[12], sig[13] = r1 - x[0], r2 - x[1], r3 - x[2]
+    sig[14], sig[15], sig[16] = r1, r2, r3
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _labc_signals(t, x, fp, ip, sig, f):
+    """The LABC loop at a step end: its derivative into ``f`` and its signals into ``sig`` (SIGNAL_INDEX)."""
+    D, N, z, u1, u2 = K.labc_chained_signals(t, x, fp, ip)
+    chained_derivative(x, u1, u2, f)
+    for i in range(6):
+        sig[i] = x[i]
+    sig[6], sig[7], sig[8], sig[9], sig[10] = u1, u2, D, N, z
+    _reference_signals(t, x, fp, ip, 0, 2, 5, 7, K.XI2_PROGRAM, sig)  # LABC's programs (REFERENCE_ORDERS)
+
+
+@numba.njit(cache=True, error_model="numpy", inline="always")
+def _baseline_signals(law, t, x, fp, ip, ref_slots, sig, f):
+    """A baseline's loop at a step end: its derivative into ``f`` and its signals into ``sig``."""
     nan = np.nan
-    if law == K.LAW_LABC:
-        D, N, z, u1, u2 = K.labc_chained_signals(t, x, fp, ip)
-        sig[8], sig[9], sig[10] = D, N, z
-    elif law == K.LAW_CASCADE:
+    if law == K.LAW_CASCADE:
         u1, u2 = K.cascade_chained(t, x, fp, ip)
-        sig[8], sig[9], sig[10] = nan, nan, nan
+        sig[8] = nan
     elif law == K.LAW_SIGMA:
         u1, u2 = K.sigma_chained(t, x, fp, ip)
-        sig[8], sig[9], sig[10] = x[0], nan, nan
+        sig[8] = x[0]
     else:  # flatness: its own states are u1 and u1'
         u1, u2, N, w = K.flatness_chained(t, x, fp, ip)
-        sig[8], sig[9], sig[10] = u1, nan, nan
+        sig[8] = u1
         f[6] = x[7]
         f[7] = w
     chained_derivative(x, u1, u2, f)
     for i in range(6):
         sig[i] = x[i]
-    sig[6], sig[7] = u1, u2
-    K.refresh_references(t, fp, ip)  # nothing to do after a law that read them at t
-    r = K.F_SCRATCH
-    r1, r3 = fp[r + ref_slots[0]], fp[r + ref_slots[2]]
-    if fp[K.F_XI2_GIVEN] > 0.5:
-        r2 = K.reference_value(ip, fp, ref_slots[4], t)
-    elif ref_slots[1] >= 0 and ref_slots[3] >= 0:  # xi2_ref = xi3_ref'' / xi1_ref'', NaN where undefined
-        d = fp[r + ref_slots[1]]
-        r2 = fp[r + ref_slots[3]] / d if d != 0.0 else nan
-    else:
-        r2 = nan
-    sig[11], sig[12], sig[13] = r1 - x[0], r2 - x[1], r3 - x[2]
-    sig[14], sig[15], sig[16] = r1, r2, r3
+    sig[6], sig[7], sig[9], sig[10] = u1, u2, nan, nan
+    _reference_signals(t, x, fp, ip, ref_slots[0], ref_slots[1], ref_slots[2], ref_slots[3], ref_slots[4], sig)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -106,17 +121,106 @@ def _signs_differ(d0, d1):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound, acc,
-            row_index, counts, bands, ref_slots):
-    """Advance member ``b`` up to step ``k_end`` or until it hands back (see the module docstring)."""
+def _baseline_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound,
+                     acc, row_index, counts, bands, ref_slots):
+    """Advance member ``b`` of a baseline's batch up to step ``k_end`` or until it hands back.
+
+    As :func:`_labc_member`, for any baseline (the law's code in ``fp``, 6 or 8 states) and with
+    zeros of the denominator either predicted or, with ``scan_signs``, found as sign changes.
+    Every state the member takes (its start, a step over a zero judged passable, a step taken
+    here) goes through the one evaluation of the signals at the end of the loop's body: each
+    law is inlined once there and once at the one call site of the right-hand side (three call
+    sites of each took eight minutes to compile).
+    """
+    sig = np.empty(_N_SIGNALS)
+    row = np.empty(row_index.shape[0])
+    x = X[b]
+    f = F[b]
+    n = x.shape[0]
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    xs = np.empty(n)
+    fpb = fp[b]
+    law = int(fpb[K.F_LAW])
+    c = code[b]
+    k = k_now[b]
+    starting = c == START
+    pending = starting or c == RESUME  # a state to take before any step
+    t_new = t0
+    if starting:
+        xs[:] = x
+    elif c == RESUME:  # the step over a zero was judged passable: take it
+        xs[:] = XN[b]
+        t_new = t0 + (k + 1) * h
+    elif c != RUNNING:
+        return
+    while True:
+        if not pending:
+            if k >= k_end or k >= n_steps:
+                break
+            t = t0 + k * h
+            k1[:] = f
+            for stage in range(3):  # k2, k3, k4 at t + h/2, t + h/2, t + h: one call site of the law
+                offset = h if stage == 2 else h / 2
+                before = k1 if stage == 0 else (k2 if stage == 1 else k3)
+                after = k2 if stage == 0 else (k3 if stage == 1 else k4)
+                for i in range(n):
+                    xs[i] = x[i] + offset * before[i]
+                baseline_rhs_direct(law, t + offset, xs, fpb, ip, after)
+            for i in range(n):
+                xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+            if k > 0:
+                H[b, 2] = H[b, 0]
+                H[b, 3] = H[b, 1]
+            H[b, 0] = x
+            H[b, 1] = k1
+            DH[b, 0] = DH[b, 1]
+            if zero_time[b] <= t + h:  # a predicted zero in (t, t + h]: the crossing analysis judges it
+                XN[b] = xs
+                k_now[b] = k
+                code[b] = AT_ZERO
+                return
+            t_new = t + h
+        _baseline_signals(law, t_new, xs, fpb, ip, ref_slots, sig, f)
+        if not pending and scan_signs and _signs_differ(DH[b, 0], sig[8]):  # an unpredicted zero: judged in Python
+            XN[b] = xs
+            DH[b, 1] = sig[8]
+            k_now[b] = k
+            code[b] = SIGN_CHANGE
+            return
+        x[:] = xs
+        U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
+        if K.runs_away(x, sig[6], sig[7], bound):
+            k_now[b] = -1 if starting else k  # -1: at the start, no step to look back on
+            code[b] = RUNAWAY
+            return
+        _fold(acc[b], t_new, sig, row_index, row, counts, bands)
+        if not starting:
+            k += 1
+        starting = pending = False
+        code[b] = RUNNING
+    k_now[b] = k
+    if k >= n_steps:
+        code[b] = DONE
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
+                 row_index, counts, bands):
+    """Advance member ``b`` of an LABC batch up to step ``k_end`` or until it hands back (module docstring).
+
+    LABC's own loop, of fixed length 6 and with the law's signals inlined at each of its three
+    uses: the baselines' loop (:func:`_baseline_member`) ran LABC's batches 25 % slower.
+    """
     sig = np.empty(_N_SIGNALS)
     row = np.empty(row_index.shape[0])
     x = X[b]
     f = F[b]
     c = code[b]
-    law = int(fp[b, K.F_LAW])
     if c == START:
-        _signals(law, t0, x, fp[b], ip, ref_slots, sig, f)
+        _labc_signals(t0, x, fp[b], ip, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
@@ -128,7 +232,7 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
         k = k_now[b]
         t = t0 + (k + 1) * h
         x[:] = XN[b]
-        _signals(law, t, x, fp[b], ip, ref_slots, sig, f)
+        _labc_signals(t, x, fp[b], ip, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
@@ -138,25 +242,26 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
         code[b] = RUNNING
     if code[b] != RUNNING:
         return
-    n = x.shape[0]
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    xs = np.empty(n)
+    k1 = np.empty(6)
+    k2 = np.empty(6)
+    k3 = np.empty(6)
+    k4 = np.empty(6)
+    xs = np.empty(6)
     fpb, ipb = fp[b], ip
     k = k_now[b]
     while k < k_end and k < n_steps:
         t = t0 + k * h
         k1[:] = f
-        for stage in range(3):  # k2, k3, k4 at t + h/2, t + h/2, t + h: one call site of the law
-            offset = h if stage == 2 else h / 2
-            before = k1 if stage == 0 else (k2 if stage == 1 else k3)
-            after = k2 if stage == 0 else (k3 if stage == 1 else k4)
-            for i in range(n):
-                xs[i] = x[i] + offset * before[i]
-            chained_rhs_direct(law, t + offset, xs, fpb, ipb, after)
-        for i in range(n):
+        for i in range(6):
+            xs[i] = x[i] + h / 2 * k1[i]
+        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k2)
+        for i in range(6):
+            xs[i] = x[i] + h / 2 * k2[i]
+        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k3)
+        for i in range(6):
+            xs[i] = x[i] + h * k3[i]
+        labc_chained_rhs_direct(t + h, xs, fpb, ipb, k4)
+        for i in range(6):
             xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
         if k > 0:
             H[b, 2] = H[b, 0]
@@ -169,14 +274,8 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
             k_now[b] = k
             code[b] = AT_ZERO
             return
-        _signals(law, t + h, xs, fpb, ipb, ref_slots, sig, f)
-        if scan_signs and _signs_differ(DH[b, 0], sig[8]):  # an unpredicted zero: judged in Python
-            XN[b] = xs
-            DH[b, 1] = sig[8]
-            k_now[b] = k
-            code[b] = SIGN_CHANGE
-            return
         x[:] = xs
+        _labc_signals(t + h, x, fpb, ipb, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             k_now[b] = k
@@ -190,13 +289,23 @@ def _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_tim
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound,
-                    acc, row_index, counts, bands, ref_slots):
-    """Every member that is running (or resuming) up to step ``k_end``, over all cores."""
+def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
+                    row_index, counts, bands):
+    """Every member of an LABC batch that is running (or resuming) up to step ``k_end``, over all cores."""
     for b in numba.prange(X.shape[0]):
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
-            _member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound,
-                    acc, row_index, counts, bands, ref_slots)
+            _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
+                         row_index, counts, bands)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
+def advance_baseline_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h,
+                             bound, acc, row_index, counts, bands, ref_slots):
+    """Every member of a baseline's batch that is running (or resuming) up to step ``k_end``, over all cores."""
+    for b in numba.prange(X.shape[0]):
+        if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
+            _baseline_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0,
+                             h, bound, acc, row_index, counts, bands, ref_slots)
 
 
 def kernels_cached() -> bool:
@@ -320,8 +429,13 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
             while True:
                 with deferred_interrupt() if first else contextlib.nullcontext():
                     first = False
-                    advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs,
-                                    t0, h, options.divergence_bound, acc, row_index, counts, bands, ref_slots)
+                    if law == "labc":
+                        advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
+                                        options.divergence_bound, acc, row_index, counts, bands)
+                    else:
+                        advance_baseline_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time,
+                                                 scan_signs, t0, h, options.divergence_bound, acc, row_index, counts,
+                                                 bands, ref_slots)
                 if not np.any((code == AT_ZERO) | (code == RUNAWAY) | (code == SIGN_CHANGE)):
                     break
                 hand_back()

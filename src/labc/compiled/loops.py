@@ -21,7 +21,7 @@ from typing import Any
 import numba
 
 from labc.compiled.dop853 import CHECK_SIGNATURE, RHS_SIGNATURE, SCAN_SIGNATURE
-from labc.compiled.kernels import (F_BOUND, F_GUARD, LAW_CASCADE, LAW_LABC, LAW_SIGMA, _labc_chained, runs_away,
+from labc.compiled.kernels import (F_BOUND, F_GUARD, LAW_CASCADE, LAW_SIGMA, _labc_chained, runs_away,
                                    cascade_chained, flatness_chained, sigma_chained)
 
 _options = dict(cache=True, error_model="numpy")
@@ -123,11 +123,9 @@ _flatness_rhs_direct = _inline(_flatness_chained_rhs)
 
 
 @_inline
-def chained_rhs_direct(law, t, y, fp, ip, out):
-    """The chained form driven by the law of code ``law`` (``labc.compiled.kernels.LAW_CODES``), inlined."""
-    if law == LAW_LABC:
-        labc_chained_rhs_direct(t, y, fp, ip, out)
-    elif law == LAW_CASCADE:
+def baseline_rhs_direct(law, t, y, fp, ip, out):
+    """The chained form driven by the baseline of code ``law`` (``labc.compiled.kernels.LAW_CODES``), inlined."""
+    if law == LAW_CASCADE:
         _cascade_rhs_direct(t, y, fp, ip, out)
     elif law == LAW_SIGMA:
         _sigma_rhs_direct(t, y, fp, ip, out)
