@@ -212,7 +212,9 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zer
     """Advance member ``b`` of an LABC batch up to step ``k_end`` or until it hands back (module docstring).
 
     LABC's own loop, of fixed length 6 and with the law's signals inlined at each of its three
-    uses: the baselines' loop (:func:`_baseline_member`) ran LABC's batches 25 % slower.
+    uses: the baselines' loop (:func:`_baseline_member`) ran LABC's batches 25 % slower. The
+    lines that keep the step's history repeat that loop's: a shared inline function for them
+    made this loop 10 % slower (damped batch, 1000 members, 100 s at 0.005 s: 2.25 s against 2.05 s).
     """
     sig = np.empty(_N_SIGNALS)
     row = np.empty(row_index.shape[0])
