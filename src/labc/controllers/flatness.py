@@ -171,8 +171,8 @@ class FlatnessController(Controller):
         return self.denominator_trajectories(references, t0, np.asarray(x0, dtype=float)[None], t1).member(0)
 
     def denominator_trajectories(self, references: Any, t0: float, x0: np.ndarray, t1: float) -> Any:
-        """u1 of every member of a batch at once: ``u1 = xi1_ref'' - (expm(A tau) e0)[2]``, with one
-        matrix exponential per time shared by all members (:class:`CompanionFlows`).
+        """u1 of every member of a batch at once: ``u1 = xi1_ref'' - (expm(A tau) e0)[2]``, with row 2
+        of the flow at each time computed once for all members (:class:`CompanionFlows`).
 
         Each member's value is summed term by term from its own initial error, so it does not
         depend on the other members of the batch. References batched per member are evaluated
@@ -186,8 +186,7 @@ class FlatnessController(Controller):
             return super().denominator_trajectories(references, t0, x0, t1)
         r = ref1.derivatives(t0, 3)
         # The initial xi1 error and its derivatives 1..3 (u1, u1' are the controller's states 6, 7).
-        e0 = np.stack([np.asarray(r[0] - x0[:, 0], dtype=float), np.asarray(r[1] - x0[:, 3], dtype=float), np.asarray(r[2] - x0[:, 6], dtype=float),
-                       np.asarray(r[3] - x0[:, 7], dtype=float)], axis=-1)
+        e0 = np.column_stack([r[0] - x0[:, 0], r[1] - x0[:, 3], r[2] - x0[:, 6], r[3] - x0[:, 7]]).astype(float)
         a0, a1, a2, a3 = self.a
         flows = CompanionFlows(np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-a0, -a1, -a2, -a3]],
                                         dtype=float), max(float(t1) - float(t0), 0.0))
