@@ -73,6 +73,36 @@ def test_damped_step_keeps_every_status_of_a_finer_step():
     assert np.max(relative) <= 3e-6
 
 
+def test_study_accuracy_reuses_the_pilot_at_half_the_step():
+    """The stated accuracy of an auto-step study is that of its pilot members run again at half the step.
+
+    The study reads the pilot's run at h/2 instead of running members again; the truth here runs
+    those members again at h/2 and applies Richardson's estimate by hand.
+    """
+    sc = _scenario(variants=["planned"], accuracy=1e-6)
+    study = run_study(sc, samples=40, seed=1)
+    record = study.records["planned"]
+    accuracy = record.simulator["accuracy"]
+    step = record.simulator["step"]
+    assert accuracy["check_step"] == pytest.approx(step / 2, rel=1e-12) and "pilot" in accuracy["method"]
+    from dataclasses import replace
+
+    from labc.simulate.batch import PILOT_MEMBERS
+
+    pilots = np.unique(np.linspace(0, 39, PILOT_MEMBERS).astype(int))
+    done = pilots[record.status[pilots] == "completed"]
+    assert accuracy["members"] == len(done) > 0
+    settings = study_settings(sc)
+    loop = variant_loop(sc, settings, "planned", study.states[done])
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(study.states[done]))
+    again = run_batch(loop, x0, (0.0, sc.duration), replace(batch_options(sc, settings), step=step / 2,
+                                                             accuracy_members=0), engine="compiled")
+    assert np.all(again.status == "completed")
+    error = np.max(np.abs(record.final_state[done] - again.final_state), axis=1) * 16 / 15
+    assert accuracy["final_state_error"] == pytest.approx(float(np.max(error)), rel=1e-12)
+    assert accuracy["relative"] == pytest.approx(float(np.max(error / np.max(np.abs(x0), axis=1))), rel=1e-12)
+
+
 def test_fixed_step_is_kept_and_reported():
     sc = _scenario(variants=["paper", "planned"], step=0.02)
     study = run_study(sc, samples=3, seed=0)

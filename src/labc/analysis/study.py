@@ -253,7 +253,10 @@ def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,
             break  # Ctrl-C: the variants done so far are kept, the others are not started
         n_steps = int(np.ceil(scenario.duration / options.step - 1e-9))
         callback = progress(variant, i, n_steps) if progress is not None else None
-        records[variant] = run_batch(loop, x0, span, options, progress=callback, engine=engine, predicted=predicted)
+        # The pilot's run at half the accepted step is the accuracy check's: it is not run again.
+        halved = choice.pop("halved_run", None) if choice is not None else None
+        records[variant] = run_batch(loop, x0, span, options, progress=callback, engine=engine, predicted=predicted,
+                                     halved=halved)
         if choice is not None:
             records[variant].simulator["step_choice"] = choice
         if np.any(records[variant].status == Status.INTERRUPTED.value):

@@ -127,6 +127,29 @@ class BatchRecord:
         return np.asarray(self.summary["converged"], dtype=bool)
 
 
+@dataclass(frozen=True)
+class HalvedRun:
+    """Members of a batch already run with half the batch's step: the accuracy check reuses them.
+
+    :func:`choose_step` accepts a step h after running its pilot members at h/2 too; that
+    run is the one :func:`run_batch`'s accuracy check would make again (its "members run
+    again with half the step"), so the check reads it instead of running it.
+
+    Attributes
+    ----------
+    members : ndarray of int
+        The members' indices in the batch.
+    step : float
+        The half step they ran with, seconds.
+    record : BatchRecord
+        Their run at that step.
+    """
+
+    members: np.ndarray
+    step: float
+    record: BatchRecord
+
+
 def member_zeros(loop: ClosedLoop, X0: np.ndarray, t0: float, t1: float) -> list[list[Zero]] | None:
     """The zeros of the denominator for each member, from the shared crossing analysis (None: not predictable).
 
@@ -147,6 +170,7 @@ def run_batch(
     progress: Callable[[int], None] | None = None,
     engine: str = "python",
     predicted: list[list[Zero]] | None = None,
+    halved: HalvedRun | None = None,
 ) -> BatchRecord:
     """Integrate B closed loops with fixed-step RK4 (or run them sampled) and summarise each.
 
@@ -176,6 +200,9 @@ def run_batch(
     predicted : list of list of Zero, optional
         The members' zeros of the denominator when already known: :func:`member_zeros` of this
         loop's denominator and these states (another law with the same denominator shares them).
+    halved : HalvedRun, optional
+        Members already run with half of ``options.step`` (:func:`choose_step`'s pilot at the
+        step it accepted): the accuracy check compares with them instead of running members again.
 
     Returns
     -------
@@ -197,7 +224,7 @@ def run_batch(
     record = _run_batch(loop, initial_states, t_span, options, progress, engine, predicted)
     if options.accuracy_members > 0 and not np.any(record.status == Status.INTERRUPTED.value):
         record.simulator["accuracy"] = _step_halving(loop, np.asarray(initial_states, dtype=float), t_span, options,
-                                                     record, engine, predicted)
+                                                     record, engine, predicted, halved)
     return record
 
 
@@ -265,7 +292,9 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
         (a step was accepted), ``members``, ``interrupted`` (Ctrl-C during a pilot run: ``step``
         is then the finest run so far) and ``trials``: per step compared, its ``status_changes``
         (members whose status differs at half the step) and ``relative`` (largest relative
-        error of the completed members; None when none completed at both steps).
+        error of the completed members; None when none completed at both steps). With a step
+        accepted, also ``halved_run``: the pilot at half that step (:class:`HalvedRun`, for
+        :func:`run_batch`'s ``halved``; not plain data, so pop it before writing the choice out).
     """
     if not accuracy > 0:
         raise ValueError(f"accuracy: {accuracy!r} must be > 0")
@@ -301,34 +330,49 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
             out["trials"].append({"step": coarse_step, "check_step": h, "status_changes": changes,
                                   "relative": relative})
             if changes == 0 and (relative is None or relative <= accuracy):
-                out.update(step=coarse_step, met=True)
+                out.update(step=coarse_step, met=True, halved_run=HalvedRun(chosen, float(record.simulator["step"]), record))
                 return out
         previous = (h, record)
     return out
 
 
 def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
-                  record: BatchRecord, engine: str, predicted: list[list[Zero]] | None = None) -> dict[str, Any]:
+                  record: BatchRecord, engine: str, predicted: list[list[Zero]] | None = None,
+                  halved: HalvedRun | None = None) -> dict[str, Any]:
     """The error of the final states, estimated on some completed members run again with half the step.
 
     RK4 is of order 4: the error of the run with step h is about (x_h - x_{h/2}) 16/15.
-    ``relative`` divides it by the largest magnitude of the member's initial state.
+    ``relative`` divides it by the largest magnitude of the member's initial state. With
+    ``halved`` (members already run at half the step), its completed members are the ones
+    compared and nothing runs again.
     """
     done = np.flatnonzero(record.status == Status.COMPLETED.value)
-    chosen = done[np.unique(np.linspace(0, len(done) - 1, min(options.accuracy_members, len(done))).astype(int))] \
-        if len(done) else done
+    step = float(record.simulator["step"])
+    reuse = halved is not None and np.isclose(halved.step, step / 2, rtol=1e-12, atol=0.0)
+    if reuse:
+        chosen = halved.members[record.status[halved.members] == Status.COMPLETED.value]
+    else:
+        chosen = done[np.unique(np.linspace(0, len(done) - 1, min(options.accuracy_members, len(done))).astype(int))] \
+            if len(done) else done
     out: dict[str, Any] = {"method": "step halving (Richardson, order 4)", "members": len(chosen),
                            "step": record.simulator.get("step"), "check_step": None, "final_state_error": None,
                            "relative": None}
+    if reuse:
+        out["method"] += ", the step choice's pilot members"
     if not len(chosen):
         return out
-    finer = replace(options, step=float(record.simulator["step"]) / 2, accuracy_members=0)
-    check = _run_batch(_subset(loop, chosen), x0[chosen], t_span, finer, None, engine,
-                       None if predicted is None else [predicted[i] for i in chosen])
-    both = check.status == Status.COMPLETED.value
+    finer = replace(options, step=step / 2, accuracy_members=0)
+    if reuse:
+        rows = np.searchsorted(halved.members, chosen)
+        check_status, check_final = halved.record.status[rows], halved.record.final_state[rows]
+    else:
+        check = _run_batch(_subset(loop, chosen), x0[chosen], t_span, finer, None, engine,
+                           None if predicted is None else [predicted[i] for i in chosen])
+        check_status, check_final = check.status, check.final_state
+    both = check_status == Status.COMPLETED.value
     if not both.any():
         return out
-    error, relative = _richardson(record.final_state[chosen][both], check.final_state[both], x0[chosen][both])
+    error, relative = _richardson(record.final_state[chosen][both], check_final[both], x0[chosen][both])
     out.update(check_step=finer.step, final_state_error=float(np.max(error)), relative=float(np.max(relative)))
     return out
 
