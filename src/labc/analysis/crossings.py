@@ -235,7 +235,7 @@ class GridScan:
     """
 
     def __init__(self, values: np.ndarray, noise: np.ndarray, hidden: bool) -> None:
-        from labc.compiled.grids import scan_rows
+        from labc.compiled.grids import for_rows, scan_rows
 
         v = np.ascontiguousarray(values, dtype=float)
         nz = np.ascontiguousarray(np.broadcast_to(noise, v.shape), dtype=float)
@@ -249,7 +249,7 @@ class GridScan:
             runs = np.zeros((R, cap, 2), dtype=np.int64)
             changes = np.zeros((R, cap), dtype=np.int64)
             minima = np.zeros((R, cap), dtype=np.int64)
-            scan_rows(v, nz, hidden, self.sign, runs, changes, minima, counts, self.any_definite)
+            for_rows(scan_rows, R)(v, nz, hidden, self.sign, runs, changes, minima, counts, self.any_definite)
             if counts.max(initial=0) <= cap:
                 break
             cap = int(counts.max())

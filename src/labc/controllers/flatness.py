@@ -204,11 +204,12 @@ class FlatnessController(Controller):
                     cache["t"], cache["phi"], cache["r2"] = t, phi, r2
             e = e0[rows]
             if t.ndim == 1:  # a grid shared by the members: compiled, the same floats
-                from labc.compiled.grids import flatness_denominator_grid
+                from labc.compiled.grids import flatness_denominator_grid, for_rows
 
                 values, noise = np.empty((len(e), len(t))), np.empty((len(e), len(t)))
-                flatness_denominator_grid(np.ascontiguousarray(phi), np.ascontiguousarray(np.broadcast_to(r2, t.shape)),
-                                          np.ascontiguousarray(e), ERROR_FACTOR * EPS, values, noise)
+                kernel = for_rows(flatness_denominator_grid, len(e))  # a batch's rows over the cores
+                kernel(np.ascontiguousarray(phi), np.ascontiguousarray(np.broadcast_to(r2, t.shape)),
+                       np.ascontiguousarray(e), ERROR_FACTOR * EPS, values, noise)
                 return values, noise
             e = e[:, None, :]
             return denominator_terms(*(phi[..., j] for j in range(4)), *(e[..., j] for j in range(4)), r2,

@@ -483,7 +483,7 @@ class LabcController(Controller):
             return denominator_terms(r2, m2, e, ed, mag_e, mag_ed, g.k10, g.k11)
 
         def grid(rows: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            from labc.compiled.grids import labc_denominator_grid
+            from labc.compiled.grids import for_rows, labc_denominator_grid, planned_denominator_grid
 
             t = np.asarray(t, dtype=float)
             if grid_cache.get("t") is not t:  # the fundamental solution (and shared references) once per grid
@@ -496,18 +496,18 @@ class LabcController(Controller):
                                                for p in reference_terms(rows, t))
             values, noise = np.empty((len(rows), len(t))), np.empty((len(rows), len(t)))
             if planned:  # a plan's polynomials: evaluated in the kernel, member by member over the cores
-                from labc.compiled.grids import planned_denominator_grid
-
-                planned_denominator_grid(*grid_cache["phi"], t, plan_coefficients[rows], ref1.scale, ref1.horizon,
-                                         e0[rows], ed0[rows], g.k10, g.k11, values, noise)
+                kernel = for_rows(planned_denominator_grid, len(rows))
+                kernel(*grid_cache["phi"], t, plan_coefficients[rows], ref1.scale, ref1.horizon, e0[rows], ed0[rows],
+                       g.k10, g.k11, values, noise)
                 return values, noise
             if batched:
                 r2, m2 = (np.ascontiguousarray(p, dtype=float)
                           for p in reference_terms(rows, np.broadcast_to(t, (len(rows), len(t)))))
             else:
                 r2, m2 = grid_cache["refs"]
-            # One pass per member, the arithmetic of `combine` compiled (the same floats).
-            labc_denominator_grid(*grid_cache["phi"], r2, m2, e0[rows], ed0[rows], g.k10, g.k11, values, noise)
+            # One pass per member, the arithmetic of `combine` compiled (the same floats), over the cores.
+            kernel = for_rows(labc_denominator_grid, len(rows))
+            kernel(*grid_cache["phi"], r2, m2, e0[rows], ed0[rows], g.k10, g.k11, values, noise)
             return values, noise
 
         def along(rows: np.ndarray, times: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
