@@ -40,7 +40,7 @@ questions the same way for everyone who asks them:
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -98,8 +98,9 @@ class Zero:
 
     def judged(self, numerator: float | None, numerator_noise: float | None, structural: bool) -> "Zero":
         """This zero with the numerator there and its verdict."""
-        return replace(self, numerator=numerator, numerator_noise=numerator_noise,
-                       verdict=verdict(numerator, numerator_noise, structural))
+        # Built directly: dataclasses.replace cost a tenth of a damped batch's hand-backs (18 000 zeros).
+        return Zero(self.kind, self.time, self.end, self.slope, self.noise, numerator, numerator_noise,
+                    verdict(numerator, numerator_noise, structural))
 
     def to_dict(self) -> dict[str, Any]:
         """Plain data for JSON."""

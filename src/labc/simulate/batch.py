@@ -515,8 +515,10 @@ def _left_region(loop: ClosedLoop, x: np.ndarray, x_new: np.ndarray, t: float, h
 
 def _hermite(x0: np.ndarray, f0: np.ndarray, x1: np.ndarray, f1: np.ndarray, h: float, s: float) -> np.ndarray:
     """Cubic Hermite polynomial through (x0, f0) at 0 and (x1, f1) at h, at ``s h`` (``s`` may exceed 1)."""
-    h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
-    h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
+    s2 = s * s  # products, not powers: the same floats for a scalar s and for an array
+    s3 = s2 * s
+    h00, h10 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s
+    h01, h11 = -2 * s3 + 3 * s2, s3 - s2
     return h00 * x0 + h10 * h * f0 + h01 * x1 + h11 * h * f1
 
 
@@ -526,26 +528,28 @@ def _step_start(history: tuple, i: int) -> float:
     return float(t[i]) if np.ndim(t) else float(t)
 
 
-def _state_at(i: int, tc: float, history: tuple) -> np.ndarray:
-    """Member i's state at ``tc`` within the coming step, from the two step ends before it.
+def _states_at(members: np.ndarray, tc: np.ndarray, t: np.ndarray, history: tuple) -> np.ndarray:
+    """Member ``members[r]``'s state at ``tc[r]`` within its coming step, from the two step ends before it.
 
     The step that contains a pole is not trusted: the cubic through the last two regular
     step ends (values and derivatives) is extended to ``tc`` instead (a first-order Taylor
-    step on the very first step).
+    step on the very first step). ``t[r]``: when the row's step began. All rows at once,
+    elementwise: each row's floats are those of the row alone.
     """
     h, x, k1, previous = history[1:5]
-    t = _step_start(history, i)
     if previous is None:
-        return x[i] + (tc - t) * k1[i]
+        return x[members] + (tc - t)[:, None] * k1[members]
     x_prev, f_prev = previous
-    return _hermite(x_prev[i], f_prev[i], x[i], k1[i], h, 1.0 + (tc - t) / h)
+    return _hermite(x_prev[members], f_prev[members], x[members], k1[members], h, (1.0 + (tc - t) / h)[:, None])
 
 
 def _judge_members(loop, zeros: list[Zero], members: list[int], history: tuple, options) -> list[Zero]:
     """Member ``members[r]``'s zero ``zeros[r]``, judged with its state there, all rows at once."""
-    times = np.array([max(z.time, _step_start(history, i)) for z, i in zip(zeros, members)])
-    states = np.array([_state_at(i, z.time, history) for z, i in zip(zeros, members)])
-    return judge_many(loop, zeros, times, states, options.rtol, options.atol, members=np.asarray(members))
+    rows = np.asarray(members, dtype=int)
+    tc = np.array([z.time for z in zeros], dtype=float)
+    starts = np.array([_step_start(history, i) for i in members], dtype=float)
+    return judge_many(loop, zeros, np.maximum(tc, starts), _states_at(rows, tc, starts, history), options.rtol,
+                      options.atol, members=rows)
 
 
 def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity, history, bounded,
