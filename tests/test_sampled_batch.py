@@ -3,6 +3,8 @@ whatever the workers and the chunking; per-member sample times; NMPC; the errors
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -21,6 +23,20 @@ from labc.simulate.sampled import SampledOptions, run_sampled_engine
 DURATION = 20.0
 #: The NMPC's solve times are wall times: the one summary entry that differs between two runs of the same loop.
 WALL_TIMES = ("peak_abs_solve_time",)
+
+
+#: The initial xi1 of the member whose process :class:`_EndsItsProcess` ends.
+SENTINEL = 1.2345
+
+
+class _EndsItsProcess(LabcController):
+    """The paper's law, except that the process evaluating it at xi1 = SENTINEL ends at once, as a pool
+    process killed by the system (out of memory) or by a crash in compiled code would."""
+
+    def evaluate(self, t, x, refs, memory=None):
+        if np.any(np.asarray(x, dtype=float)[..., 0] == SENTINEL):
+            os._exit(3)
+        return super().evaluate(t, x, refs, memory)
 
 
 def _states(n: int, seed: int = 0) -> np.ndarray:
@@ -194,6 +210,27 @@ def test_accuracy_and_a_machine_say_how_the_plant_was_advanced():
     assert record.simulator["plant_integration"] == f"{machine.plant.hold_substeps} RK4 sub-steps per sample"
     assert record.simulator["accuracy"]["method"] == f"not estimated: {record.simulator['plant_integration']}"
     _same_member(record, 0, labc.simulate(park))
+
+
+def test_a_pool_process_that_ends_abruptly_fails_its_members_and_keeps_the_others():
+    """A member whose process dies is ``failed``, with a note; the members done by the other tasks are kept."""
+    sc = labc.load_scenario("paper-positioning-sampled")
+    base = closed_loop(sc)
+    c = base.controller
+    loop = base.with_parts(_EndsItsProcess(c.gains, c.law, c.derivatives, c.sample_time))
+    states = _states(4, seed=5)
+    states[2, 0] = SENTINEL
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    span = (0.0, 2.0)
+    record = run_batch(loop, x0, span, BatchOptions(on_singularity="continue", workers=2, chunk_size=1),
+                       engine="python")
+    assert record.status[2] == "failed"
+    assert any("ended abruptly" in note and "1 member(s)" in note for note in record.simulator["notes"])
+    kept = [0, 1, 3]
+    alone = run_batch(base, x0[kept], span, BatchOptions(on_singularity="continue", workers=1), engine="python")
+    assert list(record.status[kept]) == list(alone.status)
+    assert np.array_equal(record.final_state[kept], alone.final_state)
+    assert np.array_equal(record.final_state[2], x0[2])  # nothing made up for the lost member
 
 
 def test_ctrl_c_keeps_the_members_done():

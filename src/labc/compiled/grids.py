@@ -239,8 +239,8 @@ _PARALLEL = {scan_rows: scan_rows_parallel, labc_denominator_grid: labc_denomina
 def for_rows(kernel, rows: int):
     """The kernel to run over ``rows`` rows: ``kernel`` itself for one row, its parallel twin for more.
 
-    A single run's one row stays off the threading layer, so a process that only runs single
-    runs never starts it (GNU OpenMP, one of Numba's layers, is not safe to ``fork`` after it
-    has started; :mod:`labc.pool` forks). Both drivers run the one row function: the same floats.
+    A single run's one row gains nothing from threads: it stays on the plain kernel, and a
+    process that only runs single runs never starts Numba's threading layer. Both drivers run
+    the one row function: the same floats.
     """
     return _PARALLEL[kernel] if rows > 1 else kernel

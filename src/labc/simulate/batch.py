@@ -330,7 +330,8 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
             out["trials"].append({"step": coarse_step, "check_step": h, "status_changes": changes,
                                   "relative": relative})
             if changes == 0 and (relative is None or relative <= accuracy):
-                out.update(step=coarse_step, met=True, halved_run=HalvedRun(chosen, float(record.simulator["step"]), record))
+                halved = HalvedRun(chosen, float(record.simulator["step"]), record)
+                out.update(step=coarse_step, met=True, halved_run=halved)
                 return out
         previous = (h, record)
     return out

@@ -240,6 +240,7 @@ def run_sampled_batch(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, flo
         report(outcomes)
 
     notes = []
+    lost = np.zeros(0, dtype=int)
     if workers == 1 or len(tasks) <= 1:
         workers = 1
         _run_here(tasks, consume_all)
@@ -255,9 +256,14 @@ def run_sampled_batch(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, flo
                          f"start (about {POOL_START_SECONDS:g} s)")
             _run_here(tasks[1:], consume_all)
         elif go_on:
-            _run_pool(tasks[1:], workers, consume_all)
+            lost = _run_pool(tasks[1:], workers, consume_all)
     else:
-        _run_pool(tasks, workers, consume_all)
+        lost = _run_pool(tasks, workers, consume_all)
+    if len(lost):
+        status[lost] = Status.FAILED.value
+        notes.append(f"a pool process ended abruptly (killed, out of memory, or a crash in compiled code): the "
+                     f"{len(lost)} member(s) of the task(s) it was running (the first: {int(lost[0])}) are marked "
+                     "failed; the other members ran again where the pool broke, and their results are kept")
     simulator = _simulator(seen, engine, sample_time, B, workers, size, options)
     simulator["notes"] += notes
     if options.accuracy_members > 0:
@@ -279,22 +285,57 @@ def _run_here(tasks: list[dict[str, Any]], consume: Callable[[list[tuple[int, di
 
 
 def _run_pool(tasks: list[dict[str, Any]], workers: int,
-              consume: Callable[[list[tuple[int, dict[str, Any]]]], None]) -> None:
+              consume: Callable[[list[tuple[int, dict[str, Any]]]], None]) -> np.ndarray:
     """The tasks on a pool of ``workers`` processes, each task's outcomes consumed as it ends; Ctrl-C ends the
-    pool (the members of tasks not done stay interrupted)."""
+    pool (the members of tasks not done stay interrupted).
+
+    A pool process that ends abruptly (killed, out of memory, a crash in compiled code) breaks
+    the pool and every task not done with it. Those tasks run again: first on one process, in
+    order, which finds the task that ends its process (the first one lost there); then the
+    others go on with ``workers`` processes. Returns the members of the tasks that ended their
+    process; every other member's outcome is consumed.
+    """
+    failed: list[np.ndarray] = []
+    pending, now = list(tasks), workers
+    while pending:
+        lost = _pool_round(pending, now, consume)
+        if lost is None:  # Ctrl-C
+            break
+        if not lost:
+            break
+        if now == 1:  # one process, in order: the first task lost is the one that ended it
+            failed.append(np.asarray(lost[0]["members"], dtype=int))
+            pending, now = lost[1:], workers
+        else:
+            pending, now = lost, 1
+    return np.sort(np.concatenate(failed)) if failed else np.zeros(0, dtype=int)
+
+
+def _pool_round(tasks: list[dict[str, Any]], workers: int,
+                consume: Callable[[list[tuple[int, dict[str, Any]]]], None]) -> list[dict[str, Any]] | None:
+    """One pool over ``tasks``: the tasks lost to a broken pool, in their order (None: Ctrl-C ended it)."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     from labc.pool import init_worker, pool_context, terminate
 
+    lost: list[int] = []
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(), initializer=init_worker)
     try:
-        futures = [pool.submit(run_chunk, task) for task in tasks]
+        futures = {pool.submit(run_chunk, task): k for k, task in enumerate(tasks)}
         for future in as_completed(futures):
-            consume(future.result())
+            try:
+                outcomes = future.result()
+            except BrokenProcessPool:
+                lost.append(futures[future])
+                continue
+            consume(outcomes)
     except KeyboardInterrupt:
         terminate(pool)
+        return None
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
+    return [tasks[k] for k in sorted(lost)]
 
 
 def _simulator(seen: dict[str, set], engine: str, sample_time: np.ndarray, B: int, workers: int, size: int,
