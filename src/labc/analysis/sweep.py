@@ -34,9 +34,6 @@ from labc.controllers import GAIN_NAMES
 from labc.errors import LabcError, ScenarioError
 from labc.outcome import EXIT_CODES, Status
 from labc.pool import default_workers, items_per_task
-from labc.pool import init_worker as _init_worker
-from labc.pool import pool_context as _pool_context
-from labc.pool import terminate as _terminate
 from labc.scenario import Scenario, _did_you_mean, scenario_from_dict
 
 #: Summary quantities stored for every grid point: the keys of the ``summary`` of
@@ -658,27 +655,20 @@ class LocalExecutor:
         int
             Points not run because their process died (their outcome says so).
         """
-        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from labc.pool import run_isolating
 
         lost = 0
-        pool = ProcessPoolExecutor(max_workers=max(1, min(self.workers, len(tasks))), mp_context=_pool_context(),
-                                   initializer=_init_worker)
-        try:
-            futures = {pool.submit(run_chunk, task): task for task in tasks}
-            for future in as_completed(futures):
-                try:
-                    outcomes = future.result()
-                except Exception as exc:  # noqa: BLE001 - BrokenProcessPool (a worker killed), or a result that fails
-                    task = futures[future]
-                    lost += len(task["points"])
-                    outcomes = [(flat, _not_run(_lost(exc), Status.FAILED.value)) for flat, _ in task["points"]]
-                for flat, outcome in outcomes:
-                    consume(flat, outcome)
-        except KeyboardInterrupt:
-            _terminate(pool)
-            raise
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
+
+        def done(task: dict[str, Any], outcomes: list) -> None:
+            for flat, outcome in outcomes:
+                consume(flat, outcome)
+
+        def failed(task: dict[str, Any], exc: BaseException) -> None:
+            nonlocal lost
+            lost += len(task["points"])
+            done(task, [(flat, _not_run(_lost(exc), Status.FAILED.value)) for flat, _ in task["points"]])
+
+        run_isolating(run_chunk, tasks, self.workers, done, failed)  # Ctrl-C: KeyboardInterrupt, pool ended
         return lost
 
     def close(self) -> None:

@@ -289,53 +289,19 @@ def _run_pool(tasks: list[dict[str, Any]], workers: int,
     """The tasks on a pool of ``workers`` processes, each task's outcomes consumed as it ends; Ctrl-C ends the
     pool (the members of tasks not done stay interrupted).
 
-    A pool process that ends abruptly (killed, out of memory, a crash in compiled code) breaks
-    the pool and every task not done with it. Those tasks run again: first on one process, in
-    order, which finds the task that ends its process (the first one lost there); then the
-    others go on with ``workers`` processes. Returns the members of the tasks that ended their
-    process; every other member's outcome is consumed.
+    A pool process that ends abruptly costs only the task it was running
+    (:func:`labc.pool.run_isolating`). Returns the members of the tasks lost; every other
+    member's outcome is consumed.
     """
+    from labc.pool import run_isolating
+
     failed: list[np.ndarray] = []
-    pending, now = list(tasks), workers
-    while pending:
-        lost = _pool_round(pending, now, consume)
-        if lost is None:  # Ctrl-C
-            break
-        if not lost:
-            break
-        if now == 1:  # one process, in order: the first task lost is the one that ended it
-            failed.append(np.asarray(lost[0]["members"], dtype=int))
-            pending, now = lost[1:], workers
-        else:
-            pending, now = lost, 1
-    return np.sort(np.concatenate(failed)) if failed else np.zeros(0, dtype=int)
-
-
-def _pool_round(tasks: list[dict[str, Any]], workers: int,
-                consume: Callable[[list[tuple[int, dict[str, Any]]]], None]) -> list[dict[str, Any]] | None:
-    """One pool over ``tasks``: the tasks lost to a broken pool, in their order (None: Ctrl-C ended it)."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    from labc.pool import init_worker, pool_context, terminate
-
-    lost: list[int] = []
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(), initializer=init_worker)
     try:
-        futures = {pool.submit(run_chunk, task): k for k, task in enumerate(tasks)}
-        for future in as_completed(futures):
-            try:
-                outcomes = future.result()
-            except BrokenProcessPool:
-                lost.append(futures[future])
-                continue
-            consume(outcomes)
+        run_isolating(run_chunk, tasks, workers, lambda task, outcomes: consume(outcomes),
+                      lambda task, exc: failed.append(np.asarray(task["members"], dtype=int)))
     except KeyboardInterrupt:
-        terminate(pool)
-        return None
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return [tasks[k] for k in sorted(lost)]
+        pass  # the members of the tasks not done stay interrupted
+    return np.sort(np.concatenate(failed)) if failed else np.zeros(0, dtype=int)
 
 
 def _simulator(seen: dict[str, set], engine: str, sample_time: np.ndarray, B: int, workers: int, size: int,
