@@ -107,16 +107,22 @@ def scan_rows_parallel(values, noise, hidden, sign, runs, changes, minima, count
 
 
 @_row
-def _labc_row(r, phi, phi_d, phi_dd, ref_dd, ref_dd_magnitude, e0, e_dot0, k10, k11, values, noise):
-    if ref_dd.shape[0] > 1:  # (not one index of two types: a prange index may be unsigned)
-        rd, rm = ref_dd[r], ref_dd_magnitude[r]
-    else:
-        rd, rm = ref_dd[0], ref_dd_magnitude[0]
+def _denominator_row(r, phi, phi_d, phi_dd, rd, rm, e0, e_dot0, k10, k11, values, noise):
+    """Row r's D and its rounding level, from xi1_ref'' ``rd`` and its term magnitudes ``rm`` on the grid."""
     a, b = e0[r], e_dot0[r]
     out, out_noise = values[r], noise[r]
     for i in range(values.shape[1]):
         e, ed, _, mag_e, mag_ed = _solution_terms(k10, k11, a, b, phi[i], phi_d[i], phi_dd[i])
         out[i], out_noise[i] = _denominator_terms(rd[i], rm[i], e, ed, mag_e, mag_ed, k10, k11)
+
+
+@_row
+def _labc_row(r, phi, phi_d, phi_dd, ref_dd, ref_dd_magnitude, e0, e_dot0, k10, k11, values, noise):
+    if ref_dd.shape[0] > 1:  # (not one index of two types: a prange index may be unsigned)
+        rd, rm = ref_dd[r], ref_dd_magnitude[r]
+    else:
+        rd, rm = ref_dd[0], ref_dd_magnitude[0]
+    _denominator_row(r, phi, phi_d, phi_dd, rd, rm, e0, e_dot0, k10, k11, values, noise)
 
 
 @_jit
@@ -154,11 +160,7 @@ def _planned_row(r, phi, phi_d, phi_dd, s, s_abs, coefficients, e0, e_dot0, k10,
         for i in range(inside):
             rd[i] = rd[i] * s[i] + cj
             rm[i] = rm[i] * s_abs[i] + cj_abs
-    a, b = e0[r], e_dot0[r]
-    out, out_noise = values[r], noise[r]
-    for i in range(values.shape[1]):
-        e, ed, _, mag_e, mag_ed = _solution_terms(k10, k11, a, b, phi[i], phi_d[i], phi_dd[i])
-        out[i], out_noise[i] = _denominator_terms(rd[i], rm[i], e, ed, mag_e, mag_ed, k10, k11)
+    _denominator_row(r, phi, phi_d, phi_dd, rd, rm, e0, e_dot0, k10, k11, values, noise)
 
 
 @_row
