@@ -37,3 +37,17 @@ def test_every_other_task_returns_once_and_only_the_culprits_are_lost(workers):
 
 def test_no_tasks_no_pool():
     run_isolating(_square, [], 2, lambda *a: pytest.fail("no task"), lambda *a: pytest.fail("no task"))
+
+
+def test_a_process_that_dies_among_many_tasks_costs_only_its_task():
+    """Many quick tasks: the pool may break while they are still being handed in; every other task returns once."""
+    done, lost = {}, {}
+    tasks = list(range(10, 3010)) + [ENDS_ITS_PROCESS]
+
+    def on_done(task, result):
+        assert task not in done
+        done[task] = result
+
+    run_isolating(_square, [ENDS_ITS_PROCESS] + tasks[:-1], 2, on_done, lambda task, exc: lost.update({task: exc}))
+    assert sorted(lost) == [ENDS_ITS_PROCESS] and len(done) == 3000
+    assert all(done[k] == k * k for k in done)

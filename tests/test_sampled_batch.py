@@ -233,6 +233,28 @@ def test_a_pool_process_that_ends_abruptly_fails_its_members_and_keeps_the_other
     assert np.array_equal(record.final_state[2], x0[2])  # nothing made up for the lost member
 
 
+class _Raises(LabcController):
+    """The paper's law, except that it raises at xi1 = SENTINEL (an error of the members' own)."""
+
+    def evaluate(self, t, x, refs, memory=None):
+        if np.any(np.asarray(x, dtype=float)[..., 0] == SENTINEL):
+            raise ValueError("an error of the member's own")
+        return super().evaluate(t, x, refs, memory)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_an_error_of_a_member_reaches_the_caller_with_or_without_a_pool(workers):
+    base = closed_loop(labc.load_scenario("paper-positioning-sampled"))
+    c = base.controller
+    loop = base.with_parts(_Raises(c.gains, c.law, c.derivatives, c.sample_time))
+    states = _states(4, seed=5)
+    states[1, 0] = SENTINEL
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    with pytest.raises(ValueError, match="member's own"):
+        run_batch(loop, x0, (0.0, 2.0), BatchOptions(on_singularity="continue", workers=workers, chunk_size=1),
+                  engine="python")
+
+
 def test_ctrl_c_keeps_the_members_done():
     sc = labc.load_scenario("paper-positioning-sampled")
     loop = closed_loop(sc)

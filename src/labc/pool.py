@@ -64,17 +64,24 @@ def items_per_task(items: int, workers: int, largest: int) -> int:
     return max(1, min(largest, items // (4 * max(1, workers))))
 
 
+#: Tasks a pool hands to its processes ahead of time, besides one per process (CPython's
+#: ``EXTRA_QUEUED_CALLS`` is 1; one more for safety): a task that ended its process is among
+#: the first ``workers + SUSPECTS_EXTRA`` of those not done when the pool broke.
+SUSPECTS_EXTRA = 2
+
+
 def run_isolating(function: Callable[[Any], Any], tasks: Sequence[Any], workers: int,
                   done: Callable[[Any, Any], None], lost: Callable[[Any, BaseException], None]) -> None:
     """``function(task)`` for every task on a pool of processes, a process that ends abruptly costing only its task.
 
     ``done(task, result)`` is called as each task returns. A pool process that ends abruptly
     (killed, out of memory, a crash in compiled code) breaks the pool, and with it every task
-    not done: those run again, first on one process in their order, where the first task lost
-    is the one that ended its process (``lost(task, error)``), then the others on ``workers``
-    processes again. A task whose result cannot be had for another reason (an exception in
-    the task, a result that does not unpickle) is ``lost`` at once. On Ctrl-C the pool's
-    processes are ended and KeyboardInterrupt is raised.
+    not done. The pool hands tasks out in their order, so the one that ended its process is
+    among the first few not done: those few run again one at a time on one process, where the
+    first task lost is the culprit (``lost(task, error)``, error a ``BrokenProcessPool``), and
+    the others go on with ``workers`` processes. A task that raises is ``lost`` at once with
+    its exception (``lost`` may raise it again to end the run). On Ctrl-C the pool's processes
+    are ended and KeyboardInterrupt is raised.
 
     Parameters
     ----------
@@ -87,37 +94,50 @@ def run_isolating(function: Callable[[Any], Any], tasks: Sequence[Any], workers:
     done, lost : callable
         Called in this process, as described.
     """
+    pending = list(tasks)
+    workers = max(1, int(workers))
+    while pending:
+        broken = [task for task, _ in _pool_round(function, pending, workers, done, lost)]
+        suspects, pending = broken[:workers + SUSPECTS_EXTRA], broken[workers + SUSPECTS_EXTRA:]
+        while suspects:  # one process, in order: the first task lost is the one that ended it
+            again = _pool_round(function, suspects, 1, done, lost)
+            if not again:
+                break
+            lost(*again[0])
+            suspects = [task for task, _ in again[1:]]  # after the culprit: not run yet
+
+
+def _pool_round(function: Callable[[Any], Any], tasks: list[Any], workers: int, done: Callable[[Any, Any], None],
+                lost: Callable[[Any, BaseException], None]) -> list[tuple[Any, BaseException]]:
+    """One pool over ``tasks``: the tasks a broken pool lost, in their order, with the pool's error."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    pending, now = list(tasks), max(1, min(int(workers), len(tasks)))
-    while pending:
-        broken: list[tuple[int, BaseException]] = []
-        pool = ProcessPoolExecutor(max_workers=now, mp_context=pool_context(), initializer=init_worker)
-        try:
-            futures = {pool.submit(function, task): k for k, task in enumerate(pending)}
-            for future in as_completed(futures):
-                k = futures[future]
-                try:
-                    result = future.result()
-                except BrokenProcessPool as exc:
-                    broken.append((k, exc))
-                    continue
-                except Exception as exc:  # noqa: BLE001 - the task's own error, or a result that fails to unpickle
-                    lost(pending[k], exc)
-                    continue
-                done(pending[k], result)
-        except KeyboardInterrupt:
-            terminate(pool)
-            raise
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-        broken.sort(key=lambda item: item[0])
-        if not broken:
-            return
-        if now == 1:  # one process, in order: the first task lost is the one that ended it
-            first, exc = broken[0]
-            lost(pending[first], exc)
-            pending, now = [pending[k] for k, _ in broken[1:]], max(1, min(int(workers), len(broken) - 1))
-        else:
-            pending, now = [pending[k] for k, _ in broken], 1
+    broken: dict[int, BaseException] = {}
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=pool_context(),
+                               initializer=init_worker)
+    try:
+        futures = {}
+        for k, task in enumerate(tasks):
+            try:
+                futures[pool.submit(function, task)] = k
+            except BrokenProcessPool as exc:  # a process died while the tasks were being handed in
+                broken.update({j: exc for j in range(k, len(tasks))})
+                break
+        for future in as_completed(futures):
+            k = futures[future]
+            try:
+                result = future.result()
+            except BrokenProcessPool as exc:  # also a result that could not be unpickled: the pool breaks
+                broken[k] = exc
+                continue
+            except Exception as exc:  # noqa: BLE001 - the task's own error
+                lost(tasks[k], exc)
+                continue
+            done(tasks[k], result)
+    except KeyboardInterrupt:
+        terminate(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return [(tasks[k], broken[k]) for k in sorted(broken)]

@@ -627,7 +627,9 @@ class SequentialExecutor:
 
 def _lost(exc: BaseException) -> str:
     text = " ".join(str(exc).split())[:160]
-    return f"not run: the process running it died ({type(exc).__name__}: {text}); run the sweep again"
+    if type(exc).__name__ in ("BrokenProcessPool", "KilledWorker"):
+        return f"not run: the process running it died ({type(exc).__name__}: {text}); run the sweep again"
+    return f"not run: its task failed ({type(exc).__name__}: {text})"
 
 
 class LocalExecutor:

@@ -51,7 +51,9 @@ class BatchOptions:
         for, so that a member and a single run reach the same verdict.
     accuracy_members : int
         How many completed members are run again with half the step to estimate the error
-        of the final states (``simulator["accuracy"]``); 0: no check. A sampled batch has
+        of the final states (``simulator["accuracy"]``); 0: no check. With a run at half the
+        step already made (``run_batch``'s ``halved``: the step choice's pilot), its completed
+        members are compared instead and nothing runs again. A sampled batch has
         nothing to estimate on the chained form (its exact flow): ``simulator["accuracy"]``
         says how the plant was advanced instead.
     sample_time : float, sequence of float or None
@@ -138,7 +140,9 @@ class HalvedRun:
     Attributes
     ----------
     members : ndarray of int
-        The members' indices in the batch.
+        The members' indices in the batch, ascending.
+    initial_states : ndarray
+        Their initial states (the check reuses the run only for a batch that starts them there).
     step : float
         The half step they ran with, seconds.
     record : BatchRecord
@@ -146,6 +150,7 @@ class HalvedRun:
     """
 
     members: np.ndarray
+    initial_states: np.ndarray
     step: float
     record: BatchRecord
 
@@ -330,7 +335,7 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
             out["trials"].append({"step": coarse_step, "check_step": h, "status_changes": changes,
                                   "relative": relative})
             if changes == 0 and (relative is None or relative <= accuracy):
-                halved = HalvedRun(chosen, float(record.simulator["step"]), record)
+                halved = HalvedRun(chosen, pilot_x0, float(record.simulator["step"]), record)
                 out.update(step=coarse_step, met=True, halved_run=halved)
                 return out
         previous = (h, record)
@@ -349,7 +354,11 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
     """
     done = np.flatnonzero(record.status == Status.COMPLETED.value)
     step = float(record.simulator["step"])
-    reuse = halved is not None and np.isclose(halved.step, step / 2, rtol=1e-12, atol=0.0)
+    # The pilot's run at h/2 stands for the check when it is of this batch's members at this step's half (the
+    # two steps are each adjusted to a whole number of steps over the horizon, which may undo the halving).
+    reuse = halved is not None and np.isclose(halved.step, step / 2, rtol=1e-12, atol=0.0) \
+        and halved.members.size > 0 and int(halved.members[-1]) < len(x0) \
+        and np.array_equal(x0[halved.members], halved.initial_states)
     if reuse:
         chosen = halved.members[record.status[halved.members] == Status.COMPLETED.value]
     else:

@@ -293,12 +293,19 @@ def _run_pool(tasks: list[dict[str, Any]], workers: int,
     (:func:`labc.pool.run_isolating`). Returns the members of the tasks lost; every other
     member's outcome is consumed.
     """
+    from concurrent.futures.process import BrokenProcessPool
+
     from labc.pool import run_isolating
 
     failed: list[np.ndarray] = []
+
+    def lost(task: dict[str, Any], exc: BaseException) -> None:
+        if not isinstance(exc, BrokenProcessPool):
+            raise exc  # an error of the members' own (bad input, a bug): as when they run in this process
+        failed.append(np.asarray(task["members"], dtype=int))
+
     try:
-        run_isolating(run_chunk, tasks, workers, lambda task, outcomes: consume(outcomes),
-                      lambda task, exc: failed.append(np.asarray(task["members"], dtype=int)))
+        run_isolating(run_chunk, tasks, workers, lambda task, outcomes: consume(outcomes), lost)
     except KeyboardInterrupt:
         pass  # the members of the tasks not done stay interrupted
     return np.sort(np.concatenate(failed)) if failed else np.zeros(0, dtype=int)
