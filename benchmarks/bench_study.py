@@ -3,6 +3,7 @@
 Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
       python benchmarks/bench_study.py --throughput     # run_batch per variant at the chosen steps
       python benchmarks/bench_study.py --baselines      # each baseline's batch: python vs compiled engine
+      python benchmarks/bench_study.py --tracking       # a tracking batch around paper-tracking: runs/s
 
 Prints, for ``study-positioning`` (1000 initial states, seed 0, the compiled batch engine): the
 wall and CPU time of ``run_study`` with ``study.step = "auto"`` (the shipped setting) and with a
@@ -19,6 +20,13 @@ and the stated relative error.
 ``flatness``) from the ``study-positioning`` states over the study's 150 s at a step of 0.02 s,
 on the python and the compiled batch engine in turns: wall times (the prediction of the zeros
 included), their ratio, and whether the two agree on every status.
+
+``--tracking``: ``run_batch`` of the paper's tracking test (``paper-tracking``, 100 s) from
+``--samples`` initial states around the paper's (seed 0: xi1 and xi1' on their reference, so
+D = xi1_ref'' = 1e-4 throughout; xi2 within 1, xi3 and xi2' within 0.1, xi3' within 1e-3 of
+the paper's), at the step :func:`labc.simulate.batch.choose_step` chooses for 1e-6 and at
+coarser ones, with the accuracy check of 16 members: wall, 100-s runs per wall second, the
+stated relative error and the statuses.
 """
 
 from __future__ import annotations
@@ -91,6 +99,40 @@ def throughput(samples: int, repeats: int) -> None:
               f"completed {record.fraction('completed'):.1%}")
 
 
+def tracking(samples: int, repeats: int) -> None:
+    """A tracking batch around the paper's test: the chosen step and coarser ones, runs per wall second."""
+    from dataclasses import replace
+
+    sc = labc.load_scenario("paper-tracking")
+    loop = closed_loop(sc)
+    rng = np.random.default_rng(0)
+    chained = np.tile(np.array([40.0, 0.0, 0.0, 0.0, 0.0, 0.0]), (samples, 1))
+    for column, half_width in ((1, 1.0), (2, 0.1), (4, 0.1), (5, 1e-3)):
+        chained[:, column] += rng.uniform(-half_width, half_width, samples)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(chained))
+    span = (0.0, sc.duration)
+    options = B.BatchOptions(tolerance=1e-3, rtol=sc.simulation.rtol, atol=sc.simulation.atol)
+    start = time.perf_counter()
+    choice = B.choose_step(loop, x0, span, options, 1e-6, engine="compiled")
+    print(f"run_batch, {samples} members around paper-tracking, {span[1]:g} s, compiled, median of {repeats}")
+    print(f"step chosen for 1e-6: {choice['step']:g} s (met: {choice['met']}, choosing took "
+          f"{time.perf_counter() - start:.2f} s); trials: " +
+          ", ".join(f"{t['step']:g} s: {t['status_changes']} status changes, relative {t['relative']:.1e}"
+                    for t in choice["trials"]))
+    for step in sorted({choice["step"], 0.05, 0.1, 0.2}):
+        opts = replace(options, step=step, accuracy_members=16)
+        B.run_batch(loop, x0, span, opts, engine="compiled")  # warm-up
+        walls = []
+        for _ in range(repeats):
+            wall = time.perf_counter()
+            record = B.run_batch(loop, x0, span, opts, engine="compiled")
+            walls.append(time.perf_counter() - wall)
+        wall = float(np.median(walls))
+        outcomes = ", ".join(f"{s} {n}" for s, n in zip(*np.unique(record.status, return_counts=True)))
+        print(f"step {step:<5g} wall {wall:6.3f} s  {samples / wall * span[1] / 100:6.0f} 100-s runs/s  "
+              f"stated relative error {record.simulator['accuracy']['relative']:.1e}  {outcomes}")
+
+
 def baselines(samples: int, repeats: int) -> None:
     """Each law's batch on the python and on the compiled batch engine, side by side."""
     from labc.analysis.compare import scenario_for
@@ -125,7 +167,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--throughput", action="store_true", help="run_batch per variant at the chosen steps")
     parser.add_argument("--baselines", action="store_true", help="each baseline's batch: python vs compiled")
+    parser.add_argument("--tracking", action="store_true", help="a tracking batch around paper-tracking: runs/s")
     args = parser.parse_args()
+    if args.tracking:
+        tracking(args.samples, args.repeats)
+        return
     if args.baselines:
         baselines(args.samples, args.repeats)
         return

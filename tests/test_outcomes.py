@@ -157,6 +157,17 @@ def test_a_folder_holding_another_run_needs_force(tmp_path, write_toml, capsys):
         ["xi1.png", "xi2.png", "xi3.png", "u1.png", "u2.png", "diagnostics.png"])
 
 
+def test_a_folder_holding_a_comparison_needs_force_for_a_run(tmp_path, capsys):
+    """A comparison's folder is another command's output: a run does not mix its files into it unasked."""
+    out = tmp_path / "c"
+    assert main(["compare", "paper-positioning", "--controllers", "labc", "--no-figures", "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["run", "paper-positioning", "--out", str(out), "--no-figures"]) == 2
+    err = capsys.readouterr().err
+    assert "already holds the files of another run (compare.json" in err and "--force" in err and err.count("\n") == 1
+    assert (out / "compare.json").is_file() and not (out / "result.json").exists()
+
+
 def test_run_figures_and_plot_of_a_singular_run(tmp_path):
     res = labc.simulate(labc.load_scenario("paper-positioning"))
     fig = res.plot("diagnostics")

@@ -36,7 +36,8 @@ LOCK_FILE = ".labc.lock"
 OWNER_FILE = ".labc-owner"
 #: Files and folders a labc command writes; a folder holding any of them holds a run.
 RUN_MARKERS = ("result.json", "timeseries.csv", "report.md", "study.json", "runs.csv", "sweep.nc", "timeseries.nc",
-               "robustness.json", "timeseries.mat")
+               "robustness.json", "timeseries.mat", "compare.json", "compare.csv", "compare.md", "claims.json",
+               "claims.md")
 #: Files a labc command may add to a run's folder (``labc animate``); removed with the run's files.
 RUN_EXTRAS = ("animation.gif", "animation.mp4")
 _SAFE_NAME = re.compile(r"[^A-Za-z0-9._+-]+")
