@@ -60,6 +60,22 @@ def test_batched_zeros_equal_the_permember_zeros_on_the_study(study, variant):
         assert "interval" in kinds and "crossing" in kinds
 
 
+def test_members_with_one_xi1_error_share_their_prediction_and_keep_their_own_zeros(study):
+    """D depends on the xi1 error alone: members that start with the same one are predicted once (``same_as``)."""
+    scenario, settings, states = study
+    states = states[:40].copy()
+    states[20:, [0, 3]] = states[:20, [0, 3]]  # the last 20 start with the first 20's xi1 and xi1'
+    loop = variant_loop(scenario, settings, "paper", states)
+    x0 = loop.plant.from_chained(states)
+    trajectories = loop.controller.denominator_trajectories(loop.references, 0.0, loop.controller_state(x0),
+                                                            scenario.duration)
+    assert trajectories.same_as is not None and len(np.unique(trajectories.same_as)) == 20
+    batched = trajectories.zeros()
+    _assert_same(_per_member(loop, x0, 0.0, scenario.duration), batched)
+    assert all(batched[i] == batched[i + 20] and batched[i] is not batched[i + 20] for i in range(20))
+    assert all(len(z) > 0 for z in batched)
+
+
 def test_members_without_zeros_are_skipped_by_the_same_test():
     # Small initial errors along a reference with xi1_ref'' = 1e-4: D stays positive for some members.
     scenario = labc.load_scenario("paper-tracking")

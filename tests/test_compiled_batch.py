@@ -113,6 +113,32 @@ def test_batch_of_one_equals_a_loop_of_single_batches(study_case):
             np.testing.assert_array_equal(np.asarray(one.summary[key])[0], np.asarray(whole.summary[key])[i])
 
 
+def test_a_tracking_batch_reads_its_shared_references_from_one_table_with_the_same_floats():
+    """Members that share time-varying references read them from one table of the stage times (and share their
+    zeros of D when they share the xi1 error): each member equals, bit for bit, itself run as a batch of one,
+    which evaluates its own references and predicts its own zeros."""
+    from labc.compiled.batch import TABLE_MEMBERS
+
+    sc = labc.load_scenario("paper-tracking")
+    loop = closed_loop(sc)
+    rng = np.random.default_rng(11)
+    chained = np.tile(np.array([40.0, 0.0, 0.0, 0.0, 0.0, 0.0]), (6, 1))
+    chained[:, 1:3] += rng.uniform(-0.5, 0.5, (6, 2))
+    chained[3:, 0] += 1e-3 * rng.standard_normal(3)  # three with their own xi1 error (D crosses zero for some)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(chained))
+    options = BatchOptions(step=0.05, rtol=sc.simulation.rtol, atol=sc.simulation.atol)
+    assert len(x0) >= TABLE_MEMBERS > 1
+    whole = run_batch(loop, x0, (0.0, 30.0), options, engine="compiled")
+    for i in range(len(x0)):
+        one = run_batch(loop, x0[i:i + 1], (0.0, 30.0), options, engine="compiled")
+        assert one.status[0] == whole.status[i] and [z.to_dict() for z in one.zeros[0]] == \
+            [z.to_dict() for z in whole.zeros[i]]
+        np.testing.assert_array_equal(one.final_state[0], whole.final_state[i])
+        for key in whole.summary:
+            np.testing.assert_array_equal(np.asarray(one.summary[key])[0], np.asarray(whole.summary[key])[i])
+    assert len(set(whole.status)) > 1 or any(whole.zeros)  # the members meet zeros of D, not only smooth tracking
+
+
 def test_a_loop_without_a_kernel_runs_on_the_python_engine_and_says_so():
     from labc.controllers.base import Controller, Evaluation
 

@@ -583,6 +583,10 @@ class DenominatorTrajectories:
         ``member(i) -> DenominatorTrajectory``.
     chunk : int
         Members whose grid values are held in memory at once.
+    same_as : ndarray of int, optional
+        ``same_as[i]``: a member whose denominator is member i's, float for float (the first
+        of those with the same initial data and references): only those are evaluated, and
+        the others get copies of their zeros. None: every member is evaluated.
     """
 
     size: int
@@ -592,6 +596,7 @@ class DenominatorTrajectories:
     along: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
     member: Callable[[int], DenominatorTrajectory]
     chunk: int = 32
+    same_as: np.ndarray | None = None
 
     @classmethod
     def of_members(cls, members: list[DenominatorTrajectory]) -> "DenominatorTrajectories":
@@ -623,10 +628,11 @@ class DenominatorTrajectories:
         """
         t = np.linspace(self.t0, self.t1, points)
         cache: dict[int, tuple[Callable[[float], float], Callable[[float], float]]] = {}
+        evaluated = np.arange(self.size) if self.same_as is None else np.unique(self.same_as)
 
         def chunks():
-            for start in range(0, self.size, self.chunk):
-                rows = np.arange(start, min(start + self.chunk, self.size))
+            for start in range(0, len(evaluated), self.chunk):
+                rows = evaluated[start:start + self.chunk]
                 with np.errstate(all="ignore"):
                     values, noise = self.grid(rows, t)
                 yield rows, np.asarray(values, dtype=float), np.broadcast_to(np.asarray(noise, dtype=float),
@@ -645,4 +651,8 @@ class DenominatorTrajectories:
             # Each time alone (as ``noise_func(s)`` evaluates it): a column of one-element rows.
             return self.along(rows, times[:, None], np.ones((len(times), 1), dtype=bool))[1][:, 0]
 
-        return _zeros_of_rows(t, chunks(), scalar_of, values_along, noise_at, hidden=True)
+        found = _zeros_of_rows(t, chunks(), scalar_of, values_along, noise_at, hidden=True)
+        if self.same_as is None:
+            return found
+        of = dict(zip(evaluated.tolist(), found))
+        return [list(of[int(i)]) for i in self.same_as]

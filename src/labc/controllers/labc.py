@@ -524,9 +524,15 @@ class LabcController(Controller):
                     out[pick] = value
             return combine(rows, phi, *reference_terms(rows, times))
 
+        same_as = None
+        if not batched:  # D depends on the xi1 error alone: members that start with the same one share it
+            _, first, inverse = np.unique(np.column_stack([e0, ed0]), axis=0, return_index=True, return_inverse=True)
+            if len(first) < B:
+                same_as = first[inverse.reshape(-1)]
         return DenominatorTrajectories(
             size=B, t0=t0, t1=t1, grid=grid, along=along,
-            member=lambda i: self.denominator_trajectory(references.member(i), t0, x0[i], t1), chunk=8)
+            member=lambda i: self.denominator_trajectory(references.member(i), t0, x0[i], t1), chunk=8,
+            same_as=same_as)
 
     def numerator_error(self, t, x, refs, rtol: float, atol: float) -> np.ndarray:
         """Error of N = xi3_ref'' + k31 e3' + k30 e3: rounding of its terms and the run's tolerance on xi3, xi3'.
