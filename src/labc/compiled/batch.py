@@ -123,33 +123,34 @@ def _signs_differ(d0, d1):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def reference_table(fp, ip, t0, h, n_steps):
-    """The time-varying references of a batch whose members share them, at every stage time of its RK4 grid.
+def reference_table(fp, ip, t0, h, k_first, k_end):
+    """The time-varying references of a batch whose members share them, at the stage times of RK4 steps
+    ``k_first`` to ``k_end - 1`` (one slice of the run: the table's memory stays that of a slice).
 
-    Row k holds the values at ``t + h/2`` and ``t + h``, ``t = t0 + k h``: the times the member
-    loop evaluates the law at, computed as it computes them, by the same programs, so the
-    values are the ones each member would compute (:func:`_load_references` hands them in).
+    Row k - k_first holds the values at ``t + h/2`` and ``t + h``, ``t = t0 + k h``: the times the
+    member loop evaluates the law at, computed as it computes them, by the same programs, so
+    the values are the ones each member would compute (:func:`_load_references` hands them in).
     """
-    table = np.zeros((n_steps, 2, K.N_PROGRAMS))
+    table = np.zeros((k_end - k_first, 2, K.N_PROGRAMS))
     f = fp.copy()  # the interpreter's stack lives in the parameters
-    for k in range(n_steps):
+    for k in range(k_first, k_end):
         t = t0 + k * h
         for j in range(2):
             s = t + h / 2 if j == 0 else t + h
             for v in range(ip[0]):
                 p = ip[K.I_VARYING + v]
-                table[k, j, p] = K.reference_value(ip, f, p, s)
+                table[k - k_first, j, p] = K.reference_value(ip, f, p, s)
     return table
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def _load_references(fp, ip, table, k, j, t):
-    """Entry (k, j) of the batch's reference table as the member's references at ``t``: the law's refresh finds
-    them current and runs no program (a batch without a table, ``table.shape[0] == 0``: nothing to do)."""
-    if k < table.shape[0]:
+def _load_references(fp, ip, table, row, j, t):
+    """Entry (row, j) of the batch's reference table as the member's references at ``t``: the law's refresh
+    finds them current and runs no program (a row outside the table, or no table: nothing to do)."""
+    if 0 <= row < table.shape[0]:
         for v in range(ip[0]):
             p = ip[K.I_VARYING + v]
-            fp[K.F_SCRATCH + p] = table[k, j, p]
+            fp[K.F_SCRATCH + p] = table[row, j, p]
         fp[K.F_REFS_TIME] = t
 
 
@@ -241,7 +242,7 @@ def _baseline_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps,
 
 @numba.njit(cache=True, error_model="numpy")
 def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                 row_index, counts, bands, table):
+                 row_index, counts, bands, table, k_table):
     """Advance member ``b`` of an LABC batch up to step ``k_end`` or until it hands back (module docstring).
 
     LABC's own loop, of fixed length 6 and with the law's signals inlined at each of its three
@@ -289,14 +290,14 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zer
         k1[:] = f
         for i in range(6):
             xs[i] = x[i] + h / 2 * k1[i]
-        _load_references(fpb, ipb, table, k, 0, t + h / 2)
+        _load_references(fpb, ipb, table, k - k_table, 0, t + h / 2)
         labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k2)
         for i in range(6):
             xs[i] = x[i] + h / 2 * k2[i]
         labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k3)
         for i in range(6):
             xs[i] = x[i] + h * k3[i]
-        _load_references(fpb, ipb, table, k, 1, t + h)  # also the step end's, for the signals below
+        _load_references(fpb, ipb, table, k - k_table, 1, t + h)  # also the step end's, for the signals below
         labc_chained_rhs_direct(t + h, xs, fpb, ipb, k4)
         for i in range(6):
             xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
@@ -327,14 +328,15 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zer
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                    row_index, counts, bands, table):
+                    row_index, counts, bands, table, k_table):
     """Every member of an LABC batch that is running (or resuming) up to step ``k_end``, over all cores.
 
-    ``table``: the shared references at every stage time (:func:`reference_table`), or an empty one."""
+    ``table``: the shared references at the stage times of steps ``k_table`` on
+    (:func:`reference_table`), or an empty one."""
     for b in numba.prange(X.shape[0]):
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
             _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                         row_index, counts, bands, table)
+                         row_index, counts, bands, table, k_table)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
@@ -460,8 +462,9 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     # Members that share time-varying references (one program set, the same constants) read them from one
     # table of every stage time instead of each running the programs (the same floats: the same programs at
     # the same times). A batch of one gains nothing from it.
-    shared = B >= TABLE_MEMBERS and ip[0] > 0 and bool(np.all(fp[:, K.F_HEADER:] == fp[0, K.F_HEADER:]))
-    table = reference_table(fp[0], ip, t0, h, n_steps) if law == "labc" and shared else np.zeros((0, 2, K.N_PROGRAMS))
+    shared = law == "labc" and B >= TABLE_MEMBERS and ip[0] > 0 \
+        and bool(np.all(fp[:, K.F_HEADER:] == fp[0, K.F_HEADER:]))
+    table = np.zeros((0, 2, K.N_PROGRAMS))
     slices = max(1, min(200, n_steps))
     per_slice = -(-n_steps // slices)
     reported = 0
@@ -469,13 +472,15 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     first = True  # the first call compiles (or loads) the kernel: a Ctrl-C then waits until it is done
     try:
         while np.any((code == RUNNING) | (code == START) | (code == RESUME)):
-            k_end = min(n_steps, k_end + per_slice)
+            k_table, k_end = k_end, min(n_steps, k_end + per_slice)
+            if shared:  # every running member is within this slice's steps
+                table = reference_table(fp[0], ip, t0, h, k_table, k_end)
             while True:
                 with deferred_interrupt() if first else contextlib.nullcontext():
                     first = False
                     if law == "labc":
                         advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
-                                        options.divergence_bound, acc, row_index, counts, bands, table)
+                                        options.divergence_bound, acc, row_index, counts, bands, table, k_table)
                     else:
                         advance_baseline_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time,
                                                  scan_signs, t0, h, options.divergence_bound, acc, row_index, counts,
