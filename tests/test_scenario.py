@@ -148,3 +148,26 @@ def test_simulate_options_are_validated_like_the_file(small_tracking_file):
         labc.simulate(sc, atol=-1.0)
     with pytest.raises(ScenarioError, match=r"simulation\.nonsense: unknown key"):
         labc.simulate(sc, nonsense=1)
+
+
+def test_with_simulation_keeps_the_parsed_references_and_rechecks_what_the_bound_limits():
+    sc = labc.load_scenario("paper-tracking")
+    tighter = sc.with_simulation(rtol=1e-8, atol=1e-10)
+    assert (tighter.simulation.rtol, tighter.simulation.atol) == (1e-8, 1e-10)
+    assert tighter.references() is sc.references()  # not parsed and differentiated again
+    assert tighter.to_dict() == {**sc.to_dict(), "simulation": {**sc.to_dict()["simulation"], "rtol": 1e-8,
+                                                                "atol": 1e-10}}
+    # The same scenario as one validated from the file with those settings, run for run.
+    data = sc.to_dict()
+    data["simulation"].update(rtol=1e-8, atol=1e-10)
+    again = labc.scenario_from_dict(data)
+    assert labc.simulate(tighter).summary == labc.simulate(again).summary
+    with pytest.raises(ScenarioError, match=r"overrides \[simulation\]\): simulation\.rtol"):
+        sc.with_simulation(rtol=-1.0)
+    # xi2_ref derived from xi1 and xi3 is checked against the bound: lowering it re-runs the check.
+    derived = labc.scenario_from_dict({"task": "tracking", "duration": 10.0, "initial": {"xi": [0.0, 0.0, 0.0]},
+                                       "gains": sc.gains.as_dict(),
+                                       "reference": {"xi1": "t**2", "xi3": "50*t**2"}})  # xi2_ref = 50
+    with pytest.raises(ScenarioError, match=r"xi2_ref = xi3_ref''/xi1_ref'' reaches 50 .*divergence_bound = 10"):
+        derived.with_simulation(divergence_bound=10.0)
+    assert derived.with_simulation(divergence_bound=100.0).simulation.divergence_bound == 100.0

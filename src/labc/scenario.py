@@ -213,12 +213,27 @@ class Scenario:
         return CONTROLLERS[self.controller](self)
 
     def with_simulation(self, **changes: Any) -> "Scenario":
-        """Return a copy with some simulation settings changed (validated)."""
-        data = self.to_dict()
-        data["simulation"].update(changes)
-        data["simulation"] = {k: v for k, v in data["simulation"].items() if v is not None}
+        """Return a copy with some simulation settings changed (validated).
+
+        Only ``[simulation]`` is validated again: the rest of the scenario is unchanged and
+        keeps its parsed references and plan (parsing and differentiating them again cost
+        more than a compiled run). The references are checked again only when the
+        divergence bound, the one setting their check reads, changed.
+        """
+        table = {**dataclasses.asdict(self.simulation), **changes}
+        table = {k: v for k, v in table.items() if v is not None}
         # Errors in the changed keys come from the caller (a command-line option), not the file.
-        return scenario_from_dict(data, source=f"{self.source} (an option overrides [simulation])")
+        source = f"{self.source} (an option overrides [simulation])"
+        simulation = _validate_simulation(source, table)
+        _check_run_length(source, self.duration, simulation, self.study)
+        changed = dataclasses.replace(self, simulation=simulation, source=source)
+        for cached in ("_references", "_plan"):  # functools.cached_property keeps them in __dict__
+            if cached in self.__dict__:
+                changed.__dict__[cached] = self.__dict__[cached]
+        changed.references()
+        if simulation.divergence_bound != self.simulation.divergence_bound:
+            check_references(changed)
+        return changed
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved scenario as plain data (every default filled in)."""
