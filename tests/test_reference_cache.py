@@ -58,6 +58,23 @@ def test_a_cached_admissible_xi3_is_the_integral(cache_dir):
     assert other._symbolic is not None
 
 
+def test_a_formula_printed_with_common_subexpressions_is_kept_and_made_again_without_sympy(cache_dir):
+    """lambdify(cse=True) takes out common subexpressions (``x0 = 0.5*t``): such code is a hit too."""
+    import inspect
+
+    text = "0.25*t**2 + 0.4*(1 - cos(0.5*t))"  # its first derivative prints as x0 = 0.5*t; return x0 + 0.2*sin(x0)
+    made = ExpressionReference(text)
+    sources = [inspect.getsource(f) for f in made._functions]
+    assert any("x0 = " in c for c in sources) and all(reference_cache.is_printed_arithmetic(c) for c in sources)
+    again = ExpressionReference(text)
+    assert again._symbolic is None  # from the cache: SymPy not asked
+    _same(made, again)
+    xi3 = admissible_xi3(text, "0.5*sin(0.3*t)")
+    xi3_again = admissible_xi3(text, "0.5*sin(0.3*t)")
+    assert xi3_again._symbolic is None
+    _same(xi3, xi3_again)
+
+
 def test_runs_with_a_warm_cache_give_the_same_files_without_sympy(cache_dir, tmp_path):
     code = ("import sys, labc; sc = labc.load_scenario('paper-tracking'); r = labc.simulate(sc); "
             "print('sympy' in sys.modules, r.csv_text() == open(sys.argv[1]).read() if len(sys.argv) > 1 else '')")
@@ -103,6 +120,19 @@ def test_formulas_that_need_scipy_are_not_kept(cache_dir):
     "def _lambdifygenerated(t):\n    return load('x.npy')",  # a NumPy function that is not a ufunc
     "def _lambdifygenerated(t, x=1):\n    return t",
     "@staticmethod\ndef _lambdifygenerated(t):\n    return t",
+    # Assignments other than lambdify's common subexpressions x0, x1, ... each assigned once before use:
+    "def _lambdifygenerated(t):\n    sin = cos\n    return sin(t)",
+    "def _lambdifygenerated(t):\n    x0 = __import__('os')\n    return t",
+    "def _lambdifygenerated(t):\n    x0 = t\n    x0 = x0.real\n    return x0",
+    "def _lambdifygenerated(t):\n    x0 = t\n    x0 = 2*x0\n    return x0",
+    "def _lambdifygenerated(t):\n    return x0",
+    "def _lambdifygenerated(t):\n    x1 = x0\n    x0 = t\n    return x1",
+    "def _lambdifygenerated(t):\n    x0 = x1 = t\n    return x0",
+    "def _lambdifygenerated(t):\n    x0, x1 = t, t\n    return x0",
+    "def _lambdifygenerated(t):\n    x0 += t\n    return x0",
+    "def _lambdifygenerated(t):\n    x0: float = t\n    return x0",
+    "def _lambdifygenerated(t):\n    x0 = t\n    return x0\n    return t",
+    "def _lambdifygenerated(t):\n    x0 = t",
 ])
 def test_an_entry_whose_code_is_not_printed_arithmetic_is_a_miss_and_never_runs(cache_dir, code):
     """A cache file is data: tampered code is not run, and the formula is made by SymPy again."""

@@ -25,6 +25,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +156,8 @@ def store(kind: str, parts: list[Any], entry: dict[str, Any]) -> None:
         pass
 
 
+#: The names lambdify's common subexpression elimination gives its temporaries (SymPy's ``cse``: x0, x1, ...).
+_CSE_NAME = re.compile(r"x[0-9]+")
 _OPERATORS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd, ast.Mod, ast.FloorDiv)
 
 
@@ -163,9 +166,11 @@ def is_printed_arithmetic(code: str) -> bool:
 
     A file on disk is data: before its code runs, its syntax tree must be one function
     ``_lambdifygenerated(t)`` returning an expression made of numbers, ``t``, arithmetic
-    operators and calls of NumPy's elementwise functions (ufuncs) and constants by name. A
-    cache entry that is anything else (tampered with, or from a printer we do not know) is a
-    miss, and SymPy makes the reference again.
+    operators and calls of NumPy's elementwise functions (ufuncs) and constants by name. The
+    common subexpressions that ``lambdify(..., cse=True)`` takes out come first, as
+    assignments ``x0 = ...``, ``x1 = ...`` of such expressions, each name assigned once and
+    before it is read. A cache entry that is anything else (tampered with, or from a printer
+    we do not know) is a miss, and SymPy makes the reference again.
     """
     try:
         tree = ast.parse(code, mode="exec")
@@ -175,14 +180,16 @@ def is_printed_arithmetic(code: str) -> bool:
         return False
     if (fn.name != "_lambdifygenerated" or fn.decorator_list or fn.returns is not None
             or [a.arg for a in fn.args.args] != ["t"] or fn.args.vararg or fn.args.kwarg or fn.args.kwonlyargs
-            or fn.args.defaults or len(fn.body) != 1 or not isinstance(fn.body[0], ast.Return)):
+            or fn.args.defaults or fn.args.posonlyargs or not fn.body or not isinstance(fn.body[-1], ast.Return)):
         return False
+    assigned: set[str] = set()  # the common subexpressions so far
 
     def ok(node: ast.AST) -> bool:
         if isinstance(node, ast.Constant):
             return type(node.value) in (int, float)
         if isinstance(node, ast.Name):
-            return node.id == "t" or isinstance(getattr(np, node.id, None), (np.ufunc, float))
+            return (node.id == "t" or node.id in assigned
+                    or isinstance(getattr(np, node.id, None), (np.ufunc, float)))
         if isinstance(node, ast.BinOp):
             return isinstance(node.op, _OPERATORS) and ok(node.left) and ok(node.right)
         if isinstance(node, ast.UnaryOp):
@@ -192,7 +199,13 @@ def is_printed_arithmetic(code: str) -> bool:
                     and not node.keywords and all(ok(a) for a in node.args))
         return False
 
-    return fn.body[0].value is not None and ok(fn.body[0].value)
+    for statement in fn.body[:-1]:
+        if not (isinstance(statement, ast.Assign) and len(statement.targets) == 1
+                and isinstance(name := statement.targets[0], ast.Name) and _CSE_NAME.fullmatch(name.id)
+                and name.id not in assigned and ok(statement.value)):
+            return False
+        assigned.add(name.id)
+    return fn.body[-1].value is not None and ok(fn.body[-1].value)
 
 
 def functions_from(sources: list[str]) -> tuple[Any, ...] | None:
