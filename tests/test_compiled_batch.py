@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -32,9 +34,14 @@ def study_case():
     return sc, settings, S.batch_options(sc, settings)
 
 
-@pytest.mark.parametrize("variant,samples", [("paper", 24), ("damped", 40), ("planned", 8)])
-def test_study_variants_agree_with_the_python_engine(study_case, variant, samples):
+@pytest.mark.parametrize("variant,samples,step", [
+    ("paper", 24, None), ("damped", 40, None),
+    ("planned", 8, 0.04),  # the python engine evaluates the plans' polynomials per step: a coarser step (all complete)
+])
+def test_study_variants_agree_with_the_python_engine(study_case, variant, samples, step):
     sc, settings, options = study_case
+    if step is not None:
+        options = dataclasses.replace(options, step=step)
     states = S.sample_initial_states(settings, samples, seed=0)
     loop = S.variant_loop(sc, settings, variant, states)
     x0 = loop.plant.from_chained(states)

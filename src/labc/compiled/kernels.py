@@ -208,10 +208,24 @@ I_HEADER = I_BOUNDS + N_PROGRAMS + 1
 XI2_PROGRAM = 10
 
 
-@_inline
+@_jit
 def reference_value(ip, fp, p, t):
     """Program ``p`` (the k-th derivative of a reference, in the law's order) at time ``t``."""
     return run_program(ip, fp, ip[I_BOUNDS + p], ip[I_BOUNDS + p + 1], t, fp, F_STACK)
+
+
+@_jit
+def _run_varying(t, fp, ip):
+    """The programs that depend on time, at ``t``, into ``fp[F_SCRATCH:F_STACK]``.
+
+    Compiled once and called: the interpreter inlined into every law evaluation of every
+    kernel made Numba's compilation of the batch kernels take minutes (each inlined copy is
+    expanded and typed again), for a call that costs a few nanoseconds per evaluation.
+    """
+    for j in range(ip[0]):
+        p = ip[I_VARYING + j]
+        fp[F_SCRATCH + p] = run_program(ip, fp, ip[I_BOUNDS + p], ip[I_BOUNDS + p + 1], t, fp, F_STACK)
+    fp[F_REFS_TIME] = t
 
 
 @_inline
@@ -222,10 +236,10 @@ def refresh_references(t, fp, ip):
     they were last run at (``fp[F_REFS_TIME]``): RK4's two stages at t + h/2 share them.
     """
     if t != fp[F_REFS_TIME]:
-        for j in range(ip[0]):
-            p = ip[I_VARYING + j]
-            fp[F_SCRATCH + p] = reference_value(ip, fp, p, t)
-        fp[F_REFS_TIME] = t
+        if ip[0] > 0:  # constant references (positioning): no call at all
+            _run_varying(t, fp, ip)
+        else:
+            fp[F_REFS_TIME] = t
 
 
 # -- the LABC law on the chained form ---------------------------------------------------------
