@@ -13,6 +13,7 @@ import pytest
 import labc
 from labc.compiled.programs import compile_references
 from labc.references import ExpressionReference, References, admissible_xi3
+from labc.references.expression import ExpressionError
 from labc.references import cache as reference_cache
 
 T_GRID = np.linspace(0.0, 40.0, 401)
@@ -133,6 +134,12 @@ def test_formulas_that_need_scipy_are_not_kept(cache_dir):
     "def _lambdifygenerated(t):\n    x0: float = t\n    return x0",
     "def _lambdifygenerated(t):\n    x0 = t\n    return x0\n    return t",
     "def _lambdifygenerated(t):\n    x0 = t",
+    "def _lambdifygenerated(t):\n    return sin(t, t)",  # a second argument is the ufunc's output: it would write t
+    "def _lambdifygenerated(t):\n    x0 = 0.5*t\n    return add(x0, 1.0, t)",
+    "def _lambdifygenerated(t: __import__('os').system('true')):\n    return t",
+    "def _lambdifygenerated(t):\n    return 9**99999999",  # Python's integers: memory and time
+    "def _lambdifygenerated(t):\n    x0 = 9**9\n    return t*x0**x0",
+    "def _lambdifygenerated(t):\n    return t*(9**9)**(9**9)",
 ])
 def test_an_entry_whose_code_is_not_printed_arithmetic_is_a_miss_and_never_runs(cache_dir, code):
     """A cache file is data: tampered code is not run, and the formula is made by SymPy again."""
@@ -146,6 +153,44 @@ def test_an_entry_whose_code_is_not_printed_arithmetic_is_a_miss_and_never_runs(
     again = ExpressionReference("0.5*t + sin(t)")
     assert again._symbolic is not None  # a miss: made by SymPy
     np.testing.assert_array_equal(again.derivatives(T_GRID)[0], 0.5 * T_GRID + np.sin(T_GRID))
+
+
+def test_a_printed_power_of_numbers_is_arithmetic_when_small():
+    assert reference_cache.is_printed_arithmetic("def _lambdifygenerated(t):\n    return 2**(1/3)*t + t**3")
+    assert reference_cache.is_printed_arithmetic("def _lambdifygenerated(t):\n    x0 = t**2\n    return x0**3")
+
+
+@pytest.mark.parametrize("srepr", [
+    "__import__('pathlib').Path({flag!r}).write_text('x')",
+    "Add(Symbol('t', real=True), __import__('pathlib').Path({flag!r}).write_text('x'))",
+    "Mul(Symbol('t', real=True), Symbol('t', real=True).__class__)",
+    "Symbol('x', real=True)",
+    "Pow(Integer(9), Integer(999999999))",
+    "Integer(10**60)",
+    "Float('nan', precision=53)",
+    "Function('f')(Symbol('t', real=True))",
+])
+def test_a_cached_xi3_whose_sympy_form_is_not_what_labc_writes_is_a_miss_and_never_runs(cache_dir, tmp_path, srepr):
+    """The exact form of an admissible xi3 is read from its own syntax tree, never evaluated (sympify would run it)."""
+    import pickle
+
+    flag = tmp_path / "ran"
+    made = admissible_xi3("t**2", "t")
+    (path,) = cache_dir.glob("xi3-*.json")
+    entry = json.loads(path.read_text())
+    assert reference_cache.is_sympy_repr(entry["srepr"])  # what labc writes passes
+    entry["srepr"] = srepr.format(flag=str(flag))
+    path.write_text(json.dumps(entry))
+    assert not reference_cache.is_sympy_repr(entry["srepr"])
+    again = admissible_xi3("t**2", "t")
+    assert again._symbolic is not None  # a miss: integrated by SymPy again
+    pickle.dumps(again)
+    assert again.expr == made.expr and not flag.exists()
+    with pytest.raises(ExpressionError, match="not one labc writes"):
+        from labc.references.base import expression_from_srepr
+
+        expression_from_srepr(entry["srepr"])
+    assert not flag.exists()
 
 
 @pytest.mark.parametrize("program", [

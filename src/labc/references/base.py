@@ -602,8 +602,8 @@ class ExpressionReference(Reference):
                 fresh = ExpressionReference.__new__(ExpressionReference)
                 fresh._build(self._source)
                 expr, symbolic = fresh._expr, fresh._symbolic
-            else:  # an admissible xi3: SymPy's own exact form of it
-                expr = sympy.sympify(self._srepr)
+            else:  # an admissible xi3: SymPy's own exact form of it, built from its checked srepr (no eval)
+                expr = expression_from_srepr(self._srepr)
                 symbolic = _symbolic_derivatives(expr, self.text)
             self._set("_expr", expr)
             self._set("_symbolic", tuple(symbolic))
@@ -653,6 +653,39 @@ def _lambdify_modules(symbolic: tuple[sympy.Expr, ...]) -> list[Any]:
     except Exception:  # noqa: BLE001 - any printing trouble: the full module list, as before
         needs_scipy = True
     return ["scipy", "numpy"] if needs_scipy else [np]
+
+
+def expression_from_srepr(text: str) -> sympy.Expr:
+    """The expression of an ``srepr`` that :func:`labc.references.cache.is_sympy_repr` accepts.
+
+    Built by calling the named SymPy classes on the numbers of the syntax tree, never by
+    evaluating the text (a cache file is data): ``sympy.sympify`` would run any Python in it.
+
+    Raises
+    ------
+    ExpressionError
+        When the text is not such an ``srepr``.
+    """
+    import ast
+
+    if not cache.is_sympy_repr(text):
+        raise ExpressionError("the cached form of an admissible xi3 is not one labc writes; delete the cache "
+                              "folder (labc.references.cache.cache_dir()) and run again")
+    calls = {name: getattr(sympy, name) for name in cache.SREPR_CALLS}
+    names = {name: getattr(sympy, name) for name in cache.SREPR_NAMES}
+
+    def value(node: ast.AST) -> Any:
+        if isinstance(node, ast.Constant):
+            return node.value
+        if isinstance(node, ast.UnaryOp):  # a negative integer
+            return -value(node.operand)
+        if isinstance(node, ast.Name):
+            return names[node.id]
+        if node.func.id == "Symbol":
+            return _t()
+        return calls[node.func.id](*(value(a) for a in node.args), **{k.arg: value(k.value) for k in node.keywords})
+
+    return value(ast.parse(text, mode="eval").body)
 
 
 def _text_of(expr: sympy.Basic) -> str:

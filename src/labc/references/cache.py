@@ -98,6 +98,9 @@ def load(kind: str, parts: list[Any]) -> dict[str, Any] | None:
     if not isinstance(entry.get("programs"), list) or not all(
             isinstance(p, str) or is_program(p) for p in entry["programs"]):
         return None
+    # An admissible xi3 keeps SymPy's exact form of itself, read without eval: checked like the code.
+    if "srepr" in entry and not is_sympy_repr(entry["srepr"]):
+        return None
     return entry
 
 
@@ -158,6 +161,8 @@ def store(kind: str, parts: list[Any], entry: dict[str, Any]) -> None:
 
 #: The names lambdify's common subexpression elimination gives its temporaries (SymPy's ``cse``: x0, x1, ...).
 _CSE_NAME = re.compile(r"x[0-9]+")
+#: The largest base of a power of two numbers in printed code (with exponents up to MAX_EXPONENT).
+_LARGEST_BASE = 1e15
 _OPERATORS = (ast.Add, ast.Sub, ast.Mult, ast.Div, ast.Pow, ast.USub, ast.UAdd, ast.Mod, ast.FloorDiv)
 
 
@@ -179,10 +184,14 @@ def is_printed_arithmetic(code: str) -> bool:
     if len(tree.body) != 1 or not isinstance(fn := tree.body[0], ast.FunctionDef):
         return False
     if (fn.name != "_lambdifygenerated" or fn.decorator_list or fn.returns is not None
-            or [a.arg for a in fn.args.args] != ["t"] or fn.args.vararg or fn.args.kwarg or fn.args.kwonlyargs
-            or fn.args.defaults or fn.args.posonlyargs or not fn.body or not isinstance(fn.body[-1], ast.Return)):
+            or [a.arg for a in fn.args.args] != ["t"] or fn.args.args[0].annotation is not None
+            or fn.args.vararg or fn.args.kwarg or fn.args.kwonlyargs or fn.args.defaults or fn.args.posonlyargs
+            or getattr(fn, "type_params", None) or not fn.body or not isinstance(fn.body[-1], ast.Return)):
         return False
-    assigned: set[str] = set()  # the common subexpressions so far
+    assigned: dict[str, bool] = {}  # the common subexpressions so far: whether each depends on t
+
+    def varies(node: ast.AST) -> bool:
+        return any(isinstance(n, ast.Name) and (n.id == "t" or assigned.get(n.id, False)) for n in ast.walk(node))
 
     def ok(node: ast.AST) -> bool:
         if isinstance(node, ast.Constant):
@@ -191,12 +200,17 @@ def is_printed_arithmetic(code: str) -> bool:
             return (node.id == "t" or node.id in assigned
                     or isinstance(getattr(np, node.id, None), (np.ufunc, float)))
         if isinstance(node, ast.BinOp):
-            return isinstance(node.op, _OPERATORS) and ok(node.left) and ok(node.right)
+            if not (isinstance(node.op, _OPERATORS) and ok(node.left) and ok(node.right)):
+                return False
+            # A power of numbers alone runs in Python's integers: 9**9**9 would take the run's memory.
+            return not isinstance(node.op, ast.Pow) or varies(node) or _small_power(node)
         if isinstance(node, ast.UnaryOp):
             return isinstance(node.op, _OPERATORS) and ok(node.operand)
         if isinstance(node, ast.Call):
-            return (isinstance(node.func, ast.Name) and isinstance(getattr(np, node.func.id, None), np.ufunc)
-                    and not node.keywords and all(ok(a) for a in node.args))
+            f = getattr(np, node.func.id, None) if isinstance(node.func, ast.Name) else None
+            # Exactly the ufunc's inputs: one more positional argument would be its output array (t itself).
+            return (isinstance(f, np.ufunc) and not node.keywords and len(node.args) == f.nin
+                    and all(ok(a) for a in node.args))
         return False
 
     for statement in fn.body[:-1]:
@@ -204,8 +218,30 @@ def is_printed_arithmetic(code: str) -> bool:
                 and isinstance(name := statement.targets[0], ast.Name) and _CSE_NAME.fullmatch(name.id)
                 and name.id not in assigned and ok(statement.value)):
             return False
-        assigned.add(name.id)
+        assigned[name.id] = varies(statement.value)
     return fn.body[-1].value is not None and ok(fn.body[-1].value)
+
+
+def _literal(node: ast.AST) -> float | None:
+    """The value of a number as lambdify prints one (``2``, ``-0.5``, ``1/3``), else None."""
+    if isinstance(node, ast.Constant) and type(node.value) in (int, float):
+        return float(node.value)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
+        value = _literal(node.operand)
+        return None if value is None else (-value if isinstance(node.op, ast.USub) else value)
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ast.Div):
+        a, b = _literal(node.left), _literal(node.right)
+        return None if a is None or b is None or b == 0 else a / b
+    return None
+
+
+def _small_power(node: ast.BinOp) -> bool:
+    """A power of two printed numbers whose value stays small (``2**(1/3)``; not ``9**999999``)."""
+    from labc.limits import MAX_EXPONENT
+
+    base, exponent = _literal(node.left), _literal(node.right)
+    return (base is not None and exponent is not None and abs(base) <= _LARGEST_BASE
+            and abs(exponent) <= MAX_EXPONENT)
 
 
 def functions_from(sources: list[str]) -> tuple[Any, ...] | None:
@@ -250,3 +286,93 @@ def entry_for(functions: tuple[Any, ...], symbolic: tuple[Any, ...]) -> dict[str
             return None
         programs.append([prog.ops, prog.consts, prog.peak])
     return {"sources": sources, "programs": programs}
+
+
+#: SymPy's classes and functions an admissible xi3's ``srepr`` may name (what a NumPy-only
+#: integral is made of), with how many arguments each takes (None: any number).
+SREPR_CALLS: dict[str, int | None] = {
+    "Add": None, "Mul": None, "Pow": 2, "Integer": 1, "Rational": 2, "Float": 1, "Symbol": 1,
+    **{f: 1 for f in ("sin", "cos", "tan", "exp", "log", "tanh", "sinh", "cosh", "atan", "asin", "acos",
+                      "asinh", "acosh", "atanh", "Abs")},
+}
+#: The constants an ``srepr`` may name.
+SREPR_NAMES = ("pi", "E")
+_FLOAT_TEXT = re.compile(r"-?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:e[-+]?[0-9]+)?")
+#: Integers in an ``srepr`` have at most this many digits.
+_SREPR_DIGITS = 30
+
+
+def is_sympy_repr(text: Any) -> bool:
+    """Whether ``text`` is the ``srepr`` of an expression in t that labc writes, and nothing else.
+
+    Checked on its syntax tree, without SymPy: calls of :data:`SREPR_CALLS` with their numbers
+    of arguments, ``Symbol('t', real=True)``, ``Integer`` and ``Rational`` of integers of at
+    most 30 digits, ``Float`` of a decimal text with an integer ``precision``, the constants
+    :data:`SREPR_NAMES`, and numeric exponents up to ``labc.limits.MAX_EXPONENT``. A cache
+    entry whose ``srepr`` is anything else is a miss. :func:`labc.references.base.expression_from_srepr`
+    then builds the expression from the same tree by calling those classes; nothing is evaluated.
+    """
+    from labc.limits import MAX_EXPONENT
+
+    if not isinstance(text, str) or len(text) > 1_000_000:
+        return False
+    try:
+        tree = ast.parse(text, mode="eval")
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return False
+
+    def integer(node: ast.AST) -> bool:
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+            node = node.operand
+        return (isinstance(node, ast.Constant) and type(node.value) is int
+                and abs(node.value) < 10 ** _SREPR_DIGITS)
+
+    def number(node: ast.AST) -> float | None:
+        """The value of a numeric node (Integer, Rational, Float), else None."""
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)):
+            return None
+        a = node.args
+        if node.func.id == "Integer":
+            return float(a[0].value if isinstance(a[0], ast.Constant) else -a[0].operand.value)
+        if node.func.id == "Rational":
+            p, q = (x.value if isinstance(x, ast.Constant) else -x.operand.value for x in a)
+            return p / q if q else None
+        if node.func.id == "Float":
+            return float(a[0].value)
+        return None
+
+    def ok(node: ast.AST, depth: int = 0) -> bool:
+        if depth > 200:
+            return False
+        if isinstance(node, ast.Name):
+            return node.id in SREPR_NAMES
+        if not (isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in SREPR_CALLS):
+            return False
+        name, args, keywords = node.func.id, node.args, node.keywords
+        arity = SREPR_CALLS[name]
+        if (arity is not None and len(args) != arity) or any(isinstance(a, ast.Starred) for a in args):
+            return False
+        if name == "Symbol":
+            return (isinstance(args[0], ast.Constant) and args[0].value == "t" and len(keywords) == 1
+                    and keywords[0].arg == "real" and isinstance(keywords[0].value, ast.Constant)
+                    and keywords[0].value.value is True)
+        if name == "Float":
+            return (isinstance(args[0], ast.Constant) and isinstance(args[0].value, str)
+                    and _FLOAT_TEXT.fullmatch(args[0].value) is not None and len(args[0].value) < 64
+                    and all(k.arg == "precision" and isinstance(k.value, ast.Constant)
+                            and type(k.value.value) is int and 0 < k.value.value <= 1000 for k in keywords))
+        if keywords:
+            return False
+        if name in ("Integer", "Rational"):
+            return all(integer(a) for a in args) and (name == "Integer" or not _is_zero(args[1]))
+        if name == "Pow":
+            exponent = number(args[1]) if ok(args[1], depth + 1) else None
+            if exponent is not None and abs(exponent) > MAX_EXPONENT:
+                return False
+        return bool(args) and all(ok(a, depth + 1) for a in args)
+
+    return ok(tree.body)
+
+
+def _is_zero(node: ast.AST) -> bool:
+    return isinstance(node, ast.Constant) and node.value == 0
