@@ -13,8 +13,8 @@ import pytest
 import labc
 from labc.compiled.programs import compile_references
 from labc.references import ExpressionReference, References, admissible_xi3
-from labc.references.expression import ExpressionError
 from labc.references import cache as reference_cache
+from labc.references.expression import ExpressionError
 
 T_GRID = np.linspace(0.0, 40.0, 401)
 ORDERS = {"xi1": 4, "xi3": 4, "xi2": 2}

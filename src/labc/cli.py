@@ -414,7 +414,7 @@ def study(scenario: str, samples: int, seed: int, out_dir: Path | None, formats:
 
         if not kernels_cached():
             click.echo("labc: the compiled batch kernels are not in Numba's cache yet: compiling them first "
-                       "(about a minute, once)", err=True)
+                       "(about half a minute, once)", err=True)
     with OutputFolder(out, force=force, option=option, owner=f"study {sc.name}") as folder:
         try:
             result = run_study(sc, samples=samples, seed=seed, progress=progress, engine=engine)

@@ -350,7 +350,7 @@ def advance_baseline_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_s
 
 
 def kernels_cached() -> bool:
-    """Whether Numba's disk cache holds the batch kernel (False: its first call compiles it, about a minute).
+    """Whether Numba's disk cache holds the batch kernel (False: its first call compiles it, about 20 s).
 
     True when it cannot tell (the check reads Numba's cache locator, not a public interface).
     """

@@ -268,7 +268,11 @@ def entry_for(functions: tuple[Any, ...], symbolic: tuple[Any, ...]) -> dict[str
     """What to keep of a reference just made: its printed code and its programs (None: not cacheable)."""
     import inspect
 
-    from labc.compiled.programs import NotCompilable, Program, emit_sympy  # numpy only, no Numba
+    from labc.compiled.programs import (  # numpy only, no Numba
+        NotCompilable,
+        Program,
+        emit_sympy,
+    )
 
     try:
         sources = [inspect.getsource(f) for f in functions]
