@@ -208,10 +208,16 @@ I_HEADER = I_BOUNDS + N_PROGRAMS + 1
 XI2_PROGRAM = 10
 
 
+@_inline
+def _program_value(ip, fp, p, t):
+    """Program ``p`` at time ``t``: its instructions in ``ip``, its constants and stack in ``fp``."""
+    return run_program(ip, fp, ip[I_BOUNDS + p], ip[I_BOUNDS + p + 1], t, fp, F_STACK)
+
+
 @_jit
 def reference_value(ip, fp, p, t):
     """Program ``p`` (the k-th derivative of a reference, in the law's order) at time ``t``."""
-    return run_program(ip, fp, ip[I_BOUNDS + p], ip[I_BOUNDS + p + 1], t, fp, F_STACK)
+    return _program_value(ip, fp, p, t)
 
 
 @_jit
@@ -224,7 +230,7 @@ def _run_varying(t, fp, ip):
     """
     for j in range(ip[0]):
         p = ip[I_VARYING + j]
-        fp[F_SCRATCH + p] = run_program(ip, fp, ip[I_BOUNDS + p], ip[I_BOUNDS + p + 1], t, fp, F_STACK)
+        fp[F_SCRATCH + p] = _program_value(ip, fp, p, t)
     fp[F_REFS_TIME] = t
 
 
