@@ -1,4 +1,4 @@
-"""Benchmark: ``run_study`` with the step chosen per variant against the old fixed step, side by side.
+"""Benchmark: ``run_study`` with halved steps, with fixed steps chosen per variant, and with one fixed step, side by side.
 
 Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
       python benchmarks/bench_study.py --throughput     # run_batch per variant at the chosen steps
@@ -6,15 +6,16 @@ Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
       python benchmarks/bench_study.py --tracking       # a tracking batch around paper-tracking: runs/s
 
 Prints, for ``study-positioning`` (1000 initial states, seed 0, the compiled batch engine): the
-wall and CPU time of ``run_study`` with ``study.step = "auto"`` (the shipped setting) and with a
-fixed step of 0.01 s (the step before), in turns within each repeat, their medians and ratio,
-each variant's step and its phase times (the step choice, the batch), and where the two differ
-in outcome: the fractions converged and diverged of each variant.
+wall and CPU time of ``run_study`` with ``study.step = "auto"`` and halved steps (the shipped
+settings), with ``"auto"`` and fixed steps (``halve_steps = false``, the settings before) and
+with a fixed step of 0.01 s (those before that), in turns within each repeat, their medians and
+ratios, each variant's step and the time of the step choice, and where they differ in outcome:
+the fractions converged and diverged of each variant.
 
 ``--throughput``: ``run_batch`` of each variant over 100 s (the ``study-positioning`` states)
-at the steps the study chooses (paper 0.08 s, damped 0.005 s, planned 0.08 s, and planned at
-the old 0.01 s), with the accuracy check of 16 members: wall, CPU, 100-s runs per wall second
-and the stated relative error.
+at the steps the study chooses (0.08 s with halved steps for all three) and for comparison
+damped at 0.005 s and planned at 0.08 s with fixed steps (the choices without halving), with the
+accuracy check of 16 members: wall, CPU, 100-s runs per wall second and the stated relative error.
 
 ``--baselines``: ``run_batch`` of LABC and each compiled baseline (``cascade``, ``sigma``,
 ``flatness``) from the ``study-positioning`` states over the study's 150 s at a step of 0.02 s,
@@ -40,12 +41,13 @@ import labc
 from labc.analysis import study as S
 from labc.simulate import batch as B
 from labc.simulate import closed_loop
+from labc.simulate.halving import scaled_tolerance
 
 
-def _scenario(step):
+def _scenario(step, halve_steps=True):
     base = labc.load_scenario("study-positioning")
     data = base.to_dict()
-    data["study"] = {**data["study"], "step": step}
+    data["study"] = {**data["study"], "step": step, "halve_steps": halve_steps}
     return labc.scenario_from_dict(data, base.source)
 
 
@@ -82,8 +84,10 @@ def throughput(samples: int, repeats: int) -> None:
     settings = S.study_settings(sc)
     states = S.sample_initial_states(settings, samples, seed=0)
     print(f"run_batch, {samples} members of study-positioning, 100 s, compiled, median of {repeats}")
-    for variant, step in (("paper", 0.08), ("damped", 0.005), ("planned", 0.08), ("planned", 0.01)):
-        options = replace(S.batch_options(sc, settings), step=step, accuracy_members=16)
+    for variant, step, halved in (("paper", 0.08, True), ("damped", 0.08, True), ("damped", 0.005, False),
+                                  ("planned", 0.08, True), ("planned", 0.08, False)):
+        local = scaled_tolerance(settings.accuracy, step) if halved else None
+        options = replace(S.batch_options(sc, settings), step=step, local_tolerance=local, accuracy_members=16)
         loop = S.variant_loop(sc, settings, variant, states)
         x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
         B.run_batch(loop, x0, (0.0, 100.0), options, engine="compiled")  # warm-up
@@ -94,7 +98,8 @@ def throughput(samples: int, repeats: int) -> None:
             walls.append(time.perf_counter() - wall)
             cpus.append(time.process_time() - cpu)
         wall = float(np.median(walls))
-        print(f"{variant:8s} step {step:<6g} wall {wall:6.2f} s  CPU {float(np.median(cpus)):6.2f} s  "
+        print(f"{variant:8s} step {step:<6g} {'halved' if halved else 'fixed ':6s} wall {wall:6.2f} s  "
+              f"CPU {float(np.median(cpus)):6.2f} s  "
               f"{samples / wall:6.0f} runs/s  stated relative error {record.simulator['accuracy']['relative']}  "
               f"completed {record.fraction('completed'):.1%}")
 
@@ -178,7 +183,8 @@ def main() -> None:
     if args.throughput:
         throughput(args.samples, args.repeats)
         return
-    cases = {"auto": _scenario("auto"), "fixed 0.01 s": _scenario(0.01)}
+    cases = {"auto": _scenario("auto"), "auto, fixed": _scenario("auto", False),
+             "fixed 0.01 s": _scenario(0.01, False)}
     S.run_study(cases["auto"], samples=20)  # warm-up: the kernels load (or compile) once
     times: dict[str, list[tuple[float, float, float]]] = {name: [] for name in cases}
     outcome: dict[str, dict] = {}
@@ -194,7 +200,8 @@ def main() -> None:
         medians[name] = wall
         steps = ", ".join(f"{v} {h:g}" for v, h in outcome[name]["steps"].items())
         print(f"{name:14s} {wall:8.2f} {cpu:8.2f} {choosing:11.2f}   {steps}")
-    print(f"wall ratio fixed / auto: {medians['fixed 0.01 s'] / medians['auto']:.2f}")
+    for name in list(cases)[1:]:
+        print(f"wall ratio {name} / auto: {medians[name] / medians['auto']:.2f}")
     print(f"{'variant':8s} " + " ".join(f"{name + ' conv / div':>26s}" for name in cases))
     for v in outcome["auto"]["table"]:
         cells = [f"{outcome[n]['table'][v]['converged']:12.1%} / {outcome[n]['table'][v]['diverged']:6.1%}"

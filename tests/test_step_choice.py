@@ -77,7 +77,8 @@ def test_study_accuracy_reuses_the_pilot_at_half_the_step():
     """The stated accuracy of an auto-step study is that of its pilot members run again at half the step.
 
     The study reads the pilot's run at h/2 instead of running members again; the truth here runs
-    those members again at h/2 and applies Richardson's estimate by hand.
+    those members again at h/2 (with a 16th of the local tolerance of the halved steps) and applies
+    Richardson's estimate by hand.
     """
     sc = _scenario(variants=["planned"], accuracy=1e-6)
     study = run_study(sc, samples=40, seed=1)
@@ -95,8 +96,11 @@ def test_study_accuracy_reuses_the_pilot_at_half_the_step():
     settings = study_settings(sc)
     loop = variant_loop(sc, settings, "planned", study.states[done])
     x0 = loop.initial_state(0.0, loop.plant.from_chained(study.states[done]))
+    local = record.simulator["local_tolerance"]  # halved steps: the check halves their tolerance's step too
+    assert local == pytest.approx(settings.accuracy * (step / 0.08) ** 4, rel=1e-12)
     again = run_batch(loop, x0, (0.0, sc.duration), replace(batch_options(sc, settings), step=step / 2,
-                                                             accuracy_members=0), engine="compiled")
+                                                             local_tolerance=local / 16, accuracy_members=0),
+                      engine="compiled")
     assert np.all(again.status == "completed")
     error = np.max(np.abs(record.final_state[done] - again.final_state), axis=1) * 16 / 15
     assert accuracy["final_state_error"] == pytest.approx(float(np.max(error)), rel=1e-12)

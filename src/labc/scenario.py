@@ -47,7 +47,7 @@ PLAN_KEYS = ("horizon", "excursion", "epsilon")
 LAW_KEYS = ("sacrificed", "epsilon")
 LIMIT_KEYS = ("u1", "u2")
 STUDY_KEYS = ("xi_low", "xi_high", "xi_dot_low", "xi_dot_high", "variants", "damped_epsilon", "plan_horizon",
-              "step", "tolerance", "accuracy")
+              "step", "tolerance", "accuracy", "halve_steps")
 INITIAL_KEYS = ("xi", "xi_dot", "q", "q_dot")
 #: ``[noise]``: standard deviations of the measurement noise (machine: q, q_dot; chained form: xi, xi_dot), seed.
 NOISE_KEYS = ("q", "q_dot", "xi", "xi_dot", "seed")

@@ -26,6 +26,7 @@ from labc.scenario import Scenario
 from labc import limits
 from labc.simulate.batch import (DEFAULT_BATCH_STEP, STEP_LADDER, BatchOptions, BatchRecord, choose_step, member_zeros,
                                  run_batch)
+from labc.simulate.halving import scaled_tolerance
 from labc.simulate.loop import ClosedLoop
 
 VARIANTS = ("paper", "damped", "planned")
@@ -51,6 +52,7 @@ class StudySettings:
     step: float | None = None
     tolerance: float = 1e-3
     accuracy: float = DEFAULT_ACCURACY
+    halve_steps: bool = True
 
 
 def study_settings(scenario: Scenario) -> StudySettings:
@@ -92,6 +94,10 @@ def study_settings(scenario: Scenario) -> StudySettings:
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
             raise ScenarioError(f"{src}: study.{key}: {value!r} must be a number > 0; write e.g. {default}")
         numbers[key] = float(value)
+    halve = table.get("halve_steps", True)
+    if not isinstance(halve, bool):
+        raise ScenarioError(f"{src}: study.halve_steps: {halve!r}; write true (halve RK4 steps where their estimated "
+                            "error asks for it, the default) or false (fixed steps)")
     horizon = table.get("plan_horizon")
     if "planned" in variants:
         if isinstance(horizon, bool) or not isinstance(horizon, (int, float)) or not 0 < horizon <= scenario.duration:
@@ -99,7 +105,7 @@ def study_settings(scenario: Scenario) -> StudySettings:
                                 f"in (0, duration = {scenario.duration:g}]")
         horizon = float(horizon)
     return StudySettings(xi_low=lo, xi_high=hi, xi_dot_low=dlo, xi_dot_high=dhi, variants=tuple(variants),
-                         plan_horizon=horizon, **numbers)
+                         plan_horizon=horizon, halve_steps=halve, **numbers)
 
 
 def sample_initial_states(settings: StudySettings, samples: int, seed: int) -> np.ndarray:
@@ -193,12 +199,16 @@ def stepped_options(loop: ClosedLoop, x0: np.ndarray, span: tuple[float, float],
                     predicted: list | None = None) -> tuple[BatchOptions, dict[str, Any] | None]:
     """The batch options of one variant with its RK4 step: the study's, or with ``step = "auto"`` the one
     :func:`labc.simulate.batch.choose_step` chooses for the variant's loop and states (returned too, else None).
+    With ``halve_steps``, steps are halved where their error asks for it, at the study's accuracy as the local
+    tolerance of a 0.08-s step (:func:`labc.simulate.halving.scaled_tolerance`).
     ``predicted``: the members' zeros of the denominator, when known."""
+    local = settings.accuracy if settings.halve_steps else None
     if settings.step is not None:
-        return dataclasses.replace(options, step=settings.step), None
+        return dataclasses.replace(options, step=settings.step,
+                                   local_tolerance=scaled_tolerance(local, settings.step)), None
     choice = choose_step(loop, x0, span, options, settings.accuracy, engine=engine, max_steps=limits.MAX_STUDY_STEPS,
-                         predicted=predicted)
-    return dataclasses.replace(options, step=choice["step"]), choice
+                         predicted=predicted, local_tolerance=local)
+    return dataclasses.replace(options, step=choice["step"], local_tolerance=choice["local_tolerance"]), choice
 
 
 def run_study(scenario: Scenario, samples: int = 1000, seed: int = 0,

@@ -33,6 +33,7 @@ from labc.compiled.interrupts import deferred_interrupt
 from labc.compiled.loops import baseline_rhs_direct, chained_derivative, labc_chained_rhs_direct
 from labc.compiled.programs import NotCompilable
 from labc.analysis.summary_core import summary_row
+from labc.simulate.halving import after_node, node_step, too_coarse
 
 # Member codes: what a member's loop is doing, and why it handed back.
 RUNNING, DONE, AT_ZERO, RUNAWAY, RESUME, STOPPED, START, SIGN_CHANGE = range(8)
@@ -155,8 +156,8 @@ def _load_references(fp, ip, table, row, j, t):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _baseline_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h, bound,
-                     acc, row_index, counts, bands, ref_slots):
+def _baseline_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, scan_signs, t0,
+                     h, bound, tol, acc, row_index, counts, bands, ref_slots):
     """Advance member ``b`` of a baseline's batch up to step ``k_end`` or until it hands back.
 
     As :func:`_labc_member`, for any baseline (the law's code in ``fp``, 6 or 8 states) and with
@@ -176,85 +177,107 @@ def _baseline_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps,
     k3 = np.empty(n)
     k4 = np.empty(n)
     xs = np.empty(n)
+    fs = np.empty(n)
     fpb = fp[b]
     law = int(fpb[K.F_LAW])
     c = code[b]
     k = k_now[b]
+    level, index = NODE[b, 0], NODE[b, 1]
     starting = c == START
     pending = starting or c == RESUME  # a state to take before any step
     t_new = t0
+    ts, hs = t0, h
     if starting:
         xs[:] = x
     elif c == RESUME:  # the step over a zero was judged passable: take it
         xs[:] = XN[b]
-        t_new = t0 + (k + 1) * h
+        ts, hs = node_step(t0, k, h, level, index)
+        t_new = ts + hs
     elif c != RUNNING:
         return
     while True:
         if not pending:
             if k >= k_end or k >= n_steps:
                 break
-            t = t0 + k * h
+            ts, hs = node_step(t0, k, h, level, index)
             k1[:] = f
-            for stage in range(3):  # k2, k3, k4 at t + h/2, t + h/2, t + h: one call site of the law
-                offset = h if stage == 2 else h / 2
+            for stage in range(3):  # k2, k3, k4 at ts + hs/2, ts + hs/2, ts + hs: one call site of the law
+                offset = hs if stage == 2 else hs / 2
                 before = k1 if stage == 0 else (k2 if stage == 1 else k3)
                 after = k2 if stage == 0 else (k3 if stage == 1 else k4)
                 for i in range(n):
                     xs[i] = x[i] + offset * before[i]
-                baseline_rhs_direct(law, t + offset, xs, fpb, ip, after)
+                baseline_rhs_direct(law, ts + offset, xs, fpb, ip, after)
             for i in range(n):
-                xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
-            if k > 0:
+                xs[i] = x[i] + hs / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+            t_new = ts + hs
+        _baseline_signals(law, t_new, xs, fpb, ip, ref_slots, sig, fs)
+        if not pending:
+            if too_coarse(hs, k4, fs, x, xs, tol, level):
+                level += 1
+                index *= 2
+                continue
+            if k > 0 or index > 0:
                 H[b, 2] = H[b, 0]
                 H[b, 3] = H[b, 1]
             H[b, 0] = x
             H[b, 1] = k1
+            HL[b, 1] = HL[b, 0]
+            HL[b, 0] = hs
+            HL[b, 2] = ts
             DH[b, 0] = DH[b, 1]
-            if zero_time[b] <= t + h:  # a predicted zero in (t, t + h]: the crossing analysis judges it
+            if zero_time[b] <= t_new:  # a predicted zero in (ts, ts + hs]: the crossing analysis judges it
                 XN[b] = xs
                 k_now[b] = k
+                NODE[b, 0], NODE[b, 1] = level, index
                 code[b] = AT_ZERO
                 return
-            t_new = t + h
-        _baseline_signals(law, t_new, xs, fpb, ip, ref_slots, sig, f)
-        if not pending and scan_signs and _signs_differ(DH[b, 0], sig[8]):  # an unpredicted zero: judged in Python
-            XN[b] = xs
-            DH[b, 1] = sig[8]
-            k_now[b] = k
-            code[b] = SIGN_CHANGE
-            return
+            if scan_signs and _signs_differ(DH[b, 0], sig[8]):  # an unpredicted zero: judged in Python
+                XN[b] = xs
+                DH[b, 1] = sig[8]
+                k_now[b] = k
+                NODE[b, 0], NODE[b, 1] = level, index
+                code[b] = SIGN_CHANGE
+                return
         x[:] = xs
+        f[:] = fs
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             k_now[b] = -1 if starting else k  # -1: at the start, no step to look back on
+            NODE[b, 0], NODE[b, 1] = level, index
             code[b] = RUNAWAY
             return
         _fold(acc[b], t_new, sig, row_index, row, counts, bands)
         if not starting:
-            k += 1
+            k, level, index = after_node(k, level, index)
         starting = pending = False
         code[b] = RUNNING
     k_now[b] = k
+    NODE[b, 0], NODE[b, 1] = level, index
     if k >= n_steps:
         code[b] = DONE
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                 row_index, counts, bands, table, k_table):
+def _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, t0, h, bound, tol,
+                 acc, row_index, counts, bands, table, k_table):
     """Advance member ``b`` of an LABC batch up to step ``k_end`` or until it hands back (module docstring).
 
     LABC's own loop, of fixed length 6 and with the law's signals inlined at each of its three
     uses: the baselines' loop (:func:`_baseline_member`) ran LABC's batches 25 % slower. The
     lines that keep the step's history repeat that loop's: a shared inline function for them
     made this loop 10 % slower (damped batch, 1000 members, 100 s at 0.005 s: 2.25 s against 2.05 s).
+    With ``tol > 0`` a step is halved where its estimated error is too large
+    (:mod:`labc.simulate.halving`): ``NODE[b]`` is the member's node (level, index) in step k's
+    halvings, ``HL[b]`` the length of its last step kept, of the one before, and the last one's start.
     """
     sig = np.empty(_N_SIGNALS)
     row = np.empty(row_index.shape[0])
     x = X[b]
     f = F[b]
     c = code[b]
+    k = k_now[b]
+    level, index = NODE[b, 0], NODE[b, 1]
     if c == START:
         _labc_signals(t0, x, fp[b], ip, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
@@ -265,16 +288,17 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zer
         _fold(acc[b], t0, sig, row_index, row, counts, bands)
         code[b] = RUNNING
     elif c == RESUME:  # the step over a zero was judged passable: take it
-        k = k_now[b]
-        t = t0 + (k + 1) * h
+        ts, hs = node_step(t0, k, h, level, index)
         x[:] = XN[b]
-        _labc_signals(t, x, fp[b], ip, sig, f)
+        _labc_signals(ts + hs, x, fp[b], ip, sig, f)
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             code[b] = RUNAWAY
             return
-        _fold(acc[b], t, sig, row_index, row, counts, bands)
-        k_now[b] = k + 1
+        _fold(acc[b], ts + hs, sig, row_index, row, counts, bands)
+        k, level, index = after_node(k, level, index)
+        k_now[b] = k
+        NODE[b, 0], NODE[b, 1] = level, index
         code[b] = RUNNING
     if code[b] != RUNNING:
         return
@@ -283,70 +307,82 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zer
     k3 = np.empty(6)
     k4 = np.empty(6)
     xs = np.empty(6)
+    fs = np.empty(6)
     fpb, ipb = fp[b], ip
-    k = k_now[b]
     while k < k_end and k < n_steps:
-        t = t0 + k * h
+        ts, hs = node_step(t0, k, h, level, index)
+        row_k = k - k_table if level == 0 else -1  # the table holds the whole steps' stage times only
         k1[:] = f
         for i in range(6):
-            xs[i] = x[i] + h / 2 * k1[i]
-        _load_references(fpb, ipb, table, k - k_table, 0, t + h / 2)
-        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k2)
+            xs[i] = x[i] + hs / 2 * k1[i]
+        _load_references(fpb, ipb, table, row_k, 0, ts + hs / 2)
+        labc_chained_rhs_direct(ts + hs / 2, xs, fpb, ipb, k2)
         for i in range(6):
-            xs[i] = x[i] + h / 2 * k2[i]
-        labc_chained_rhs_direct(t + h / 2, xs, fpb, ipb, k3)
+            xs[i] = x[i] + hs / 2 * k2[i]
+        labc_chained_rhs_direct(ts + hs / 2, xs, fpb, ipb, k3)
         for i in range(6):
-            xs[i] = x[i] + h * k3[i]
-        _load_references(fpb, ipb, table, k - k_table, 1, t + h)  # also the step end's, for the signals below
-        labc_chained_rhs_direct(t + h, xs, fpb, ipb, k4)
+            xs[i] = x[i] + hs * k3[i]
+        _load_references(fpb, ipb, table, row_k, 1, ts + hs)  # also the step end's, for the signals below
+        labc_chained_rhs_direct(ts + hs, xs, fpb, ipb, k4)
         for i in range(6):
-            xs[i] = x[i] + h / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
-        if k > 0:
+            xs[i] = x[i] + hs / 6 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i])
+        _labc_signals(ts + hs, xs, fpb, ipb, sig, fs)
+        if too_coarse(hs, k4, fs, x, xs, tol, level):
+            level += 1
+            index *= 2
+            continue
+        if k > 0 or index > 0:
             H[b, 2] = H[b, 0]
             H[b, 3] = H[b, 1]
         H[b, 0] = x
         H[b, 1] = k1
+        HL[b, 1] = HL[b, 0]
+        HL[b, 0] = hs
+        HL[b, 2] = ts
         DH[b, 0] = DH[b, 1]
-        if zero_time[b] <= t + h:  # a predicted zero in (t, t + h]: the crossing analysis judges it
+        if zero_time[b] <= ts + hs:  # a predicted zero in (ts, ts + hs]: the crossing analysis judges it
             XN[b] = xs
             k_now[b] = k
+            NODE[b, 0], NODE[b, 1] = level, index
             code[b] = AT_ZERO
             return
         x[:] = xs
-        _labc_signals(t + h, x, fpb, ipb, sig, f)
+        f[:] = fs
         U[b, 0], U[b, 1], DH[b, 1] = sig[6], sig[7], sig[8]
         if K.runs_away(x, sig[6], sig[7], bound):
             k_now[b] = k
+            NODE[b, 0], NODE[b, 1] = level, index
             code[b] = RUNAWAY
             return
-        _fold(acc[b], t + h, sig, row_index, row, counts, bands)
-        k += 1
+        _fold(acc[b], ts + hs, sig, row_index, row, counts, bands)
+        k, level, index = after_node(k, level, index)
     k_now[b] = k
+    NODE[b, 0], NODE[b, 1] = level, index
     if k >= n_steps:
         code[b] = DONE
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def advance_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                    row_index, counts, bands, table, k_table):
+def advance_members(fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, t0, h, bound, tol,
+                    acc, row_index, counts, bands, table, k_table):
     """Every member of an LABC batch that is running (or resuming) up to step ``k_end``, over all cores.
 
     ``table``: the shared references at the stage times of steps ``k_table`` on
     (:func:`reference_table`), or an empty one."""
     for b in numba.prange(X.shape[0]):
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
-            _labc_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h, bound, acc,
-                         row_index, counts, bands, table, k_table)
+            _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, t0, h, bound,
+                         tol, acc, row_index, counts, bands, table, k_table)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def advance_baseline_members(fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0, h,
-                             bound, acc, row_index, counts, bands, ref_slots):
+def advance_baseline_members(fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, scan_signs,
+                             t0, h, bound, tol, acc, row_index, counts, bands, ref_slots):
     """Every member of a baseline's batch that is running (or resuming) up to step ``k_end``, over all cores."""
     for b in numba.prange(X.shape[0]):
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
-            _baseline_member(b, fp, ip, X, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, scan_signs, t0,
-                             h, bound, acc, row_index, counts, bands, ref_slots)
+            _baseline_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time,
+                             scan_signs, t0, h, bound, tol, acc, row_index, counts, bands, ref_slots)
 
 
 def kernels_cached() -> bool:
@@ -411,6 +447,10 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     quantity = np.full(B, None, dtype=object)
     F, U, XN = np.zeros_like(x), np.zeros((B, 2)), np.zeros_like(x)
     H, DH = np.zeros((B, 4, x.shape[1])), np.zeros((B, 2))
+    HL = np.zeros((B, 3))  # per member: its last step's length, the one's before, the last one's start
+    HL[:, 2] = t0
+    NODE = np.zeros((B, 2), dtype=np.int64)  # (level, index) of the member's node in its step's halvings
+    tol = float(options.local_tolerance or 0.0)
     code = np.full(B, START, dtype=np.int64)
     k_now = np.zeros(B, dtype=np.int64)
     acc = summary.accumulator
@@ -420,18 +460,22 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     names = (*loop.state_names, *loop.plant.input_names)
     name = info.denominator if info is not None else "D"
 
+    def first_steps() -> np.ndarray:
+        """Members whose last step is their first: no step before it to interpolate with."""
+        return HL[:, 2] == t0
+
     def history(first_step: bool) -> tuple:
-        """The python batch engine's step history, one step start per member (``k_now``)."""
-        previous = None if first_step else (H[:, 2], H[:, 3])
+        """The python batch engine's step history, one step start and length per member."""
+        previous = None if first_step else (H[:, 2], H[:, 3], HL[:, 1])
         step = SimpleNamespace(evaluation=SimpleNamespace(signals={name: DH[:, 0]}))
         step_new = SimpleNamespace(evaluation=SimpleNamespace(signals={name: DH[:, 1]}))
-        return (t0 + k_now * h, h, H[:, 0], H[:, 1], previous, step, step_new)
+        return (HL[:, 2], HL[:, 0], H[:, 0], H[:, 1], previous, step, step_new)
 
     def hand_back() -> None:
         """Judge the members that reached a zero or ran away, with the python batch engine's rules."""
         at_zero = code == AT_ZERO
         for first_step in (True, False):  # on the first step there is no step before to interpolate with
-            alive = at_zero & ((k_now == 0) == first_step)
+            alive = at_zero & (first_steps() == first_step)
             if not alive.any():
                 continue
             judged = alive.copy()
@@ -444,17 +488,19 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                     code[i] = RESUME
                 else:
                     code[i] = STOPPED  # singular at the zero: the state stays the one before the step
+        starts, lengths = HL[:, 2], HL[:, 0]
+        first = first_steps()
         for i in np.flatnonzero(code == RUNAWAY):
             k = int(k_now[i])
-            t_bad = t0 if k < 0 else t0 + (k + 1) * h
+            t_bad = t0 if k < 0 else float(starts[i] + lengths[i])
             PB._runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity,
-                               None if k < 0 else history(k == 0), bounded, options, t_bad,
+                               None if k < 0 else history(bool(first[i])), bounded, options, t_bad,
                                np.concatenate([x[i], U[i]]), names)
             code[i] = STOPPED
         changed = code == SIGN_CHANGE
         if changed.any():
             alive = changed.copy()
-            PB._sign_changes(loop, DH[:, 0], DH[:, 1], seen, alive, status, stop_time, quantity, t0 + k_now * h, h,
+            PB._sign_changes(loop, DH[:, 0], DH[:, 1], seen, alive, status, stop_time, quantity, starts, lengths,
                              H[:, 0], XN, bounded, options)
             code[changed & alive] = RESUME  # no zero there, or one the law passes
             code[changed & ~alive] = STOPPED  # singular: the state stays the one before the step
@@ -479,12 +525,13 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                 with deferred_interrupt() if first else contextlib.nullcontext():
                     first = False
                     if law == "labc":
-                        advance_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time, t0, h,
-                                        options.divergence_bound, acc, row_index, counts, bands, table, k_table)
+                        advance_members(fp, ip, x, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time,
+                                        t0, h, options.divergence_bound, tol, acc, row_index, counts, bands, table,
+                                        k_table)
                     else:
-                        advance_baseline_members(fp, ip, x, F, U, XN, H, DH, code, k_now, k_end, n_steps, zero_time,
-                                                 scan_signs, t0, h, options.divergence_bound, acc, row_index, counts,
-                                                 bands, ref_slots)
+                        advance_baseline_members(fp, ip, x, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps,
+                                                 zero_time, scan_signs, t0, h, options.divergence_bound, tol, acc,
+                                                 row_index, counts, bands, ref_slots)
                 if not np.any((code == AT_ZERO) | (code == RUNAWAY) | (code == SIGN_CHANGE)):
                     break
                 hand_back()
@@ -496,7 +543,7 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     except KeyboardInterrupt:
         running = np.isin(code, (RUNNING, START, RESUME, AT_ZERO, RUNAWAY, SIGN_CHANGE))
         status[running] = Status.INTERRUPTED.value
-        stop_time[running] = t0 + np.maximum(k_now[running], 0) * h
+        stop_time[running] = (HL[:, 2] + HL[:, 0])[running]  # where the member's state is: its last step's end
         code[running] = STOPPED
     if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
         progress(n_steps - reported)
@@ -504,5 +551,6 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     return PB.BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
                           zeros=seen, final_state=x,
                           simulator={"kind": "batch", "engine": "compiled", "integrator": "RK4", "step": h,
+                                     "local_tolerance": options.local_tolerance,
                                      "members": B, "verdict_rtol": options.rtol, "verdict_atol": options.atol,
                                      "threads": numba.get_num_threads(), "notes": []})

@@ -12,6 +12,7 @@ from labc.analysis.study import StudyResult, settings_dict
 from labc.report.figures import histogram_figure
 from labc.outcome import EXIT_CODES
 from labc.simulate.batch import PILOT_MEMBERS, STEP_LADDER
+from labc.simulate.halving import MAX_LEVEL, REFERENCE_STEP
 from labc.simulate.metadata import run_metadata
 
 
@@ -58,19 +59,26 @@ def table_note(result: StudyResult) -> str:
 
 
 def _steps(result: StudyResult) -> str:
-    """The RK4 step of each variant, in words, and how it was chosen."""
+    """The RK4 step of each variant, in words, how it was chosen, and where steps were halved."""
+    s = result.settings
     steps = {name: result.step(name) for name in result.records}
-    if len(set(steps.values())) == 1 and result.settings.step is not None:
-        return f"step {next(iter(steps.values())):g} s"
-    text = "step " + ", ".join(f"{steps[name]:g} s ({name})" for name in steps)
-    if result.settings.step is None:
-        s = result.settings
+    if len(set(steps.values())) == 1 and s.step is not None:
+        text = f"step {next(iter(steps.values())):g} s"
+    else:
+        text = "step " + ", ".join(f"{steps[name]:g} s ({name})" for name in steps)
+    if s.step is None:
         missed = [name for name, rec in result.records.items() if not rec.simulator["step_choice"]["met"]]
         text += (f", each the coarsest of {', '.join(f'{h:g}' for h in STEP_LADDER)} s at which "
                  f"{PILOT_MEMBERS} members spread over the sample end with the same status and final states within "
                  f"{s.accuracy:g} (relative) when the step is halved")
         if missed:
             text += f" (no step met that for {', '.join(missed)}: the finest ran)"
+    if s.halve_steps:
+        text += (f"; a step is halved, down to 1/{2 ** MAX_LEVEL} of it, where the error the order-3 formula "
+                 f"embedded in RK4 estimates exceeds {s.accuracy:g} x max(1, abs(state)) for a {REFERENCE_STEP:g}-s "
+                 "step (a 16th of that for each halving of the step)")
+    else:
+        text += "; fixed steps (halve_steps = false)"
     return text
 
 

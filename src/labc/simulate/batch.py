@@ -27,6 +27,7 @@ from labc.analysis.crossings import Zero, approach_window, may_stop_run, stops_r
 from labc.analysis.metrics import TOLERANCE, RunSummary
 from labc.errors import ScenarioError
 from labc.outcome import Status
+from labc.simulate.halving import after_node, node_step, scaled_tolerance, too_coarse
 from labc.simulate.loop import ClosedLoop
 from labc.simulate.record import DIVERGENCE_BOUND, first_bad, judge, judge_many, rounding, runaway
 
@@ -42,6 +43,13 @@ class BatchOptions:
     ----------
     step : float
         RK4 step, seconds.
+    local_tolerance : float or None
+        None (default): every step is ``step`` long. A number: a step is halved, and its halves
+        again, up to ``step / 2**12`` (:data:`labc.compiled.batch.MAX_LEVEL`), wherever the error
+        the order-3 formula embedded in RK4 estimates for it exceeds ``local_tolerance`` times
+        the state's magnitude (at least 1); the steps that are kept end on the grid of
+        ``step`` and between its points. For inputs that spike where the law's denominator
+        passes zero (the damped law), so that the rest of the run keeps a coarse step.
     tolerance : float
         Convergence and settling tolerance of the summaries.
     divergence_bound : float
@@ -77,6 +85,7 @@ class BatchOptions:
     """
 
     step: float = DEFAULT_BATCH_STEP
+    local_tolerance: float | None = None
     tolerance: float = TOLERANCE
     divergence_bound: float = DIVERGENCE_BOUND
     rtol: float = 1e-10
@@ -147,12 +156,15 @@ class HalvedRun:
         The half step they ran with, seconds.
     record : BatchRecord
         Their run at that step.
+    local_tolerance : float or None
+        The tolerance their steps were halved at (None: fixed steps).
     """
 
     members: np.ndarray
     initial_states: np.ndarray
     step: float
     record: BatchRecord
+    local_tolerance: float | None = None
 
 
 def member_zeros(loop: ClosedLoop, X0: np.ndarray, t0: float, t1: float) -> list[list[Zero]] | None:
@@ -220,6 +232,9 @@ def run_batch(
     """
     if engine not in ("auto", "python", "compiled"):
         raise ValueError(f"engine: {engine!r}; use 'auto', 'python' or 'compiled'")
+    tol = options.local_tolerance
+    if tol is not None and (isinstance(tol, bool) or not isinstance(tol, (int, float)) or not 0 < tol < np.inf):
+        raise ValueError(f"BatchOptions.local_tolerance: {tol!r}; write a number > 0, or None for fixed steps")
     from labc.simulate.sampled_batch import batch_sample_times, run_sampled_batch
 
     x = checked_states(loop, initial_states, sampled=True)
@@ -256,7 +271,7 @@ def _richardson(coarse: np.ndarray, fine: np.ndarray, x0: np.ndarray) -> tuple[n
 def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float, float], options: BatchOptions,
                 accuracy: float, engine: str = "python", ladder: tuple[float, ...] = STEP_LADDER,
                 members: int = PILOT_MEMBERS, max_steps: int | None = None,
-                predicted: list[list[Zero]] | None = None) -> dict[str, Any]:
+                predicted: list[list[Zero]] | None = None, local_tolerance: float | None = None) -> dict[str, Any]:
     """The coarsest RK4 step of ``ladder`` whose results do not change when the step is halved.
 
     Up to ``members`` members spread evenly over the batch are run at each step of the ladder,
@@ -289,11 +304,17 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
         Steps longer than ``(t1 - t0) / max_steps`` only (the run-size limit of the caller).
     predicted : list of list of Zero, optional
         Every member's zeros of the denominator, when known (:func:`run_batch`).
+    local_tolerance : float, optional
+        Steps halved where their estimated error asks for it (``BatchOptions.local_tolerance``), at
+        this tolerance stated for a step of :data:`labc.simulate.halving.REFERENCE_STEP`: each step h
+        tried runs at ``scaled_tolerance(local_tolerance, h)``, so that halving h divides both
+        parts of the error by 16. None: fixed steps.
 
     Returns
     -------
     dict
-        ``step`` (the chosen one; the finest tried when none is accepted), ``accuracy``, ``met``
+        ``step`` (the chosen one; the finest tried when none is accepted), ``local_tolerance`` (the
+        chosen step's, None for fixed steps), ``accuracy``, ``met``
         (a step was accepted), ``members``, ``interrupted`` (Ctrl-C during a pilot run: ``step``
         is then the finest run so far) and ``trials``: per step compared, its ``status_changes``
         (members whose status differs at half the step) and ``relative`` (largest relative
@@ -317,14 +338,16 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
     else:
         zeros = member_zeros(pilot, pilot_x0, float(t_span[0]), float(t_span[1])) \
             if pilot.controller.singularity is not None else None
-    out: dict[str, Any] = {"step": steps[-1], "accuracy": accuracy, "met": False, "members": len(chosen),
-                           "interrupted": False, "trials": []}
+    out: dict[str, Any] = {"step": steps[-1], "local_tolerance": scaled_tolerance(local_tolerance, steps[-1]),
+                           "accuracy": accuracy, "met": False, "members": len(chosen), "interrupted": False,
+                           "trials": []}
     previous = None
     for h in steps:
-        record = _run_batch(pilot, pilot_x0, t_span, replace(options, step=h, accuracy_members=0), None, engine,
-                            zeros)
+        trial = replace(options, step=h, local_tolerance=scaled_tolerance(local_tolerance, h), accuracy_members=0)
+        record = _run_batch(pilot, pilot_x0, t_span, trial, None, engine, zeros)
         if np.any(record.status == Status.INTERRUPTED.value):
-            out.update(step=h if previous is None else previous[0], interrupted=True)
+            h_run = h if previous is None else previous[0]
+            out.update(step=h_run, local_tolerance=scaled_tolerance(local_tolerance, h_run), interrupted=True)
             return out
         if previous is not None:
             coarse_step, coarse = previous
@@ -335,8 +358,9 @@ def choose_step(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[floa
             out["trials"].append({"step": coarse_step, "check_step": h, "status_changes": changes,
                                   "relative": relative})
             if changes == 0 and (relative is None or relative <= accuracy):
-                halved = HalvedRun(chosen, pilot_x0, float(record.simulator["step"]), record)
-                out.update(step=coarse_step, met=True, halved_run=halved)
+                halved = HalvedRun(chosen, pilot_x0, float(record.simulator["step"]), record, trial.local_tolerance)
+                out.update(step=coarse_step, local_tolerance=scaled_tolerance(local_tolerance, coarse_step), met=True,
+                           halved_run=halved)
                 return out
         previous = (h, record)
     return out
@@ -348,17 +372,21 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
     """The error of the final states, estimated on some completed members run again with half the step.
 
     RK4 is of order 4: the error of the run with step h is about (x_h - x_{h/2}) 16/15.
-    ``relative`` divides it by the largest magnitude of the member's initial state. With
-    ``halved`` (members already run at half the step), its completed members are the ones
-    compared and nothing runs again.
+    Steps halved at a local tolerance are run again at a 16th of it (the check halves them
+    too). ``relative`` divides the error by the largest magnitude of the member's initial
+    state. With ``halved`` (members already run at half the step), its completed members are
+    the ones compared and nothing runs again.
     """
     done = np.flatnonzero(record.status == Status.COMPLETED.value)
     step = float(record.simulator["step"])
+    finer_tolerance = None if options.local_tolerance is None else options.local_tolerance / 16
     # The pilot's run at h/2 stands for the check when it is of this batch's members at this step's half (the
     # two steps are each adjusted to a whole number of steps over the horizon, which may undo the halving).
     reuse = halved is not None and np.isclose(halved.step, step / 2, rtol=1e-12, atol=0.0) \
         and halved.members.size > 0 and int(halved.members[-1]) < len(x0) \
-        and np.array_equal(x0[halved.members], halved.initial_states)
+        and np.array_equal(x0[halved.members], halved.initial_states) \
+        and (halved.local_tolerance is None) == (finer_tolerance is None) \
+        and (finer_tolerance is None or np.isclose(halved.local_tolerance, finer_tolerance, rtol=1e-12, atol=0.0))
     if reuse:
         chosen = halved.members[record.status[halved.members] == Status.COMPLETED.value]
     else:
@@ -367,11 +395,13 @@ def _step_halving(loop: ClosedLoop, x0: np.ndarray, t_span: tuple[float, float],
     out: dict[str, Any] = {"method": "step halving (Richardson, order 4)", "members": len(chosen),
                            "step": record.simulator.get("step"), "check_step": None, "final_state_error": None,
                            "relative": None}
+    if finer_tolerance is not None:
+        out["method"] += ", the halved steps' local tolerance divided by 16"
     if reuse:
         out["method"] += ", the step choice's pilot members"
     if not len(chosen):
         return out
-    finer = replace(options, step=step / 2, accuracy_members=0)
+    finer = replace(options, step=step / 2, local_tolerance=finer_tolerance, accuracy_members=0)
     if reuse:
         rows = np.searchsorted(halved.members, chosen)
         check_status, check_final = halved.record.status[rows], halved.record.final_state[rows]
@@ -444,8 +474,9 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         with np.errstate(all="ignore"):
             return loop.evaluate(t, states)
 
-    def diverged(t: float, states: np.ndarray, u: np.ndarray, history: tuple | None = None) -> None:
-        bad = alive & (runaway(states, bound).any(axis=1) | runaway(u, bound).any(axis=1))
+    def diverged(t: float, states: np.ndarray, u: np.ndarray, members: np.ndarray,
+                 history: tuple | None = None) -> None:
+        bad = members & alive & (runaway(states, bound).any(axis=1) | runaway(u, bound).any(axis=1))
         names = (*loop.state_names, *plant.input_names)
         for i in np.flatnonzero(bad):
             _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
@@ -453,41 +484,79 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         alive[bad] = False
 
     step = evaluate(t0, x)
-    diverged(t0, x, step.u)
+    diverged(t0, x, step.u, alive)
     with np.errstate(all="ignore"):
         summary.update({k: v[None] for k, v in loop.signals(t0, x, step).items()}, alive)
+    f = loop.derivative(t0, x, step)  # each member's derivative at its state: k1 of its next step
+    # The step before each member's current one: its start's state and derivative, and its length.
+    before: tuple[np.ndarray, np.ndarray, np.ndarray] = (x, f, np.full(B, h))
+    tol = float(options.local_tolerance or 0.0)
+    level, index = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+
+    def take(ts: float, hs: float, members: np.ndarray, first: bool) -> np.ndarray:
+        """One RK4 step of length ``hs`` from ``ts`` for ``members`` (all at one node; ``first``: the run's first
+        step), judged and summarised as every engine does: the members that kept it."""
+        nonlocal x, f, step, before
+        with np.errstate(all="ignore"):
+            k1 = f
+            k2 = loop.derivative(ts + hs / 2, x + hs / 2 * k1, evaluate(ts + hs / 2, x + hs / 2 * k1))
+            k3 = loop.derivative(ts + hs / 2, x + hs / 2 * k2, evaluate(ts + hs / 2, x + hs / 2 * k2))
+            k4 = loop.derivative(ts + hs, x + hs * k3, evaluate(ts + hs, x + hs * k3))
+            x_new = np.where(members[:, None], x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4), x)
+            step_new = evaluate(ts + hs, x_new)
+            f_new = loop.derivative(ts + hs, x_new, step_new)
+            kept = members.copy()
+            for i in np.flatnonzero(members) if tol > 0 else ():
+                kept[i] = not too_coarse(hs, k4[i], f_new[i], x[i], x_new[i], tol, int(level[i]))
+        previous = None if first else before
+        history = (ts, hs, x, k1, previous, step, step_new)
+        if not kept.any():
+            return kept
+        running = kept.copy()
+        if info is not None:
+            if predicted is not None:
+                _zeros_in_step(loop, predicted, next_zero, seen, running, status, stop_time, quantity, history,
+                               bounded, options)
+            else:
+                _sign_changes(loop, step.evaluation.signals[info.denominator],
+                              step_new.evaluation.signals[info.denominator], seen, running, status, stop_time,
+                              quantity, ts, hs, x, x_new, bounded, options)
+            # A member stopped at a zero in this step keeps its state from before the zero.
+            newly = kept & ~running & (status == Status.SINGULAR.value)
+            x_new[newly] = x[newly]
+        alive[kept & ~running] = False
+        if loop.has_region:
+            _left_region(loop, x, x_new, ts, hs, running, status, stop_time, quantity)
+            alive[kept & ~running] = False
+        diverged(ts + hs, x_new, step_new.u, running, history)
+        running &= alive
+        with np.errstate(all="ignore"):
+            summary.update({key: v[None] for key, v in loop.signals(ts + hs, x_new, step_new).items()}, running)
+        rows = kept[:, None]
+        before = (np.where(rows, x, before[0]), np.where(rows, k1, before[1]), np.where(kept, hs, before[2]))
+        x, f = np.where(rows, x_new, x), np.where(rows, f_new, f)
+        step = _merged(step, step_new, kept)
+        return kept
+
     chunk = max(1, n_steps // 200)
     reported = 0
     t = t0
-    previous: tuple[np.ndarray, np.ndarray] | None = None  # state and derivative one step back
     try:
         for k in range(n_steps):
             t = t0 + k * h
-            with np.errstate(all="ignore"):
-                k1 = loop.derivative(t, x, step)
-                k2 = loop.derivative(t + h / 2, x + h / 2 * k1, evaluate(t + h / 2, x + h / 2 * k1))
-                k3 = loop.derivative(t + h / 2, x + h / 2 * k2, evaluate(t + h / 2, x + h / 2 * k2))
-                k4 = loop.derivative(t + h, x + h * k3, evaluate(t + h, x + h * k3))
-                x_new = np.where(alive[:, None], x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), x)
-            step_new = evaluate(t + h, x_new)
-            if info is not None:
-                if predicted is not None:
-                    _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, quantity,
-                                   (t, h, x, k1, previous, step, step_new), bounded, options)
-                else:
-                    _sign_changes(loop, step.evaluation.signals[info.denominator],
-                                  step_new.evaluation.signals[info.denominator], seen, alive, status, stop_time,
-                                  quantity, t, h, x, x_new, bounded, options)
-                # A member stopped at a zero in this step keeps its state from before the zero.
-                newly = (status == Status.SINGULAR.value) & (stop_time >= t)
-                x_new[newly] = x[newly]
-            if loop.has_region:
-                _left_region(loop, x, x_new, t, h, alive, status, stop_time, quantity)
-            diverged(t + h, x_new, step_new.u, (t, h, x, k1, previous, step, step_new))
-            with np.errstate(all="ignore"):
-                summary.update({key: v[None] for key, v in loop.signals(t + h, x_new, step_new).items()}, alive)
-            previous = (x, k1)
-            x, step = x_new, step_new
+            pending = alive.copy()  # members inside step k
+            while pending.any():
+                i = int(np.flatnonzero(pending)[0])
+                j, q = int(level[i]), int(index[i])
+                members = pending & (level == j) & (index == q)
+                ts, hs = node_step(t0, k, h, j, q)
+                kept = take(ts, hs, members, k == 0 and q == 0)
+                coarse = members & ~kept
+                level[coarse] += 1
+                index[coarse] *= 2
+                for m in np.flatnonzero(kept):  # the node after, in the walk of the step's halvings
+                    _, level[m], index[m] = after_node(k, int(level[m]), int(index[m]))
+                pending &= alive & ~(kept & (level == 0) & (index == 0))
             if progress is not None and (k + 1) % chunk == 0:
                 progress(chunk)
                 reported += chunk
@@ -502,8 +571,29 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
     metrics = summary.result(status == Status.COMPLETED.value)
     return BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
                        zeros=seen, final_state=x,
-                       simulator={"kind": "batch", "engine": "python", "integrator": "RK4", "step": h, "members": B,
+                       simulator={"kind": "batch", "engine": "python", "integrator": "RK4", "step": h,
+                                  "local_tolerance": options.local_tolerance, "members": B,
                                   "verdict_rtol": options.rtol, "verdict_atol": options.atol, "notes": notes})
+
+
+def _merged(step, step_new, rows: np.ndarray):
+    """The loop evaluations ``step`` with the members ``rows`` (a mask) taken from ``step_new``."""
+    from labc.controllers.base import Evaluation
+    from labc.simulate.loop import LoopStep
+
+    def pick(old, new):
+        if old is None or new is None:
+            return new
+        old, new = np.asarray(old), np.asarray(new)
+        if old.shape != new.shape or old.ndim == 0:
+            return new
+        return np.where(rows.reshape(rows.shape + (1,) * (new.ndim - 1)), new, old)
+
+    old, new = step.evaluation, step_new.evaluation
+    signals = {name: pick(old.signals.get(name), value) for name, value in new.signals.items()}
+    evaluation = Evaluation(u=pick(old.u, new.u), signals=signals, memory=new.memory,
+                            state_rate=pick(old.state_rate, new.state_rate))
+    return LoopStep(u=pick(step.u, step_new.u), evaluation=evaluation)
 
 
 def _left_region(loop: ClosedLoop, x: np.ndarray, x_new: np.ndarray, t: float, h: float, alive: np.ndarray,
@@ -538,19 +628,30 @@ def _step_start(history: tuple, i: int) -> float:
     return float(t[i]) if np.ndim(t) else float(t)
 
 
+def _step_length(history: tuple, i: int) -> float:
+    """How long member i's step is (``history[1]``: one step for the batch, or one per member)."""
+    h = history[1]
+    return float(h[i]) if np.ndim(h) else float(h)
+
+
 def _states_at(members: np.ndarray, tc: np.ndarray, t: np.ndarray, history: tuple) -> np.ndarray:
     """Member ``members[r]``'s state at ``tc[r]`` within its coming step, from the two step ends before it.
 
     The step that contains a pole is not trusted: the cubic through the last two regular
     step ends (values and derivatives) is extended to ``tc`` instead (a first-order Taylor
     step on the very first step). ``t[r]``: when the row's step began. All rows at once,
-    elementwise: each row's floats are those of the row alone.
+    elementwise: each row's floats are those of the row alone. ``history[4]``, the step before:
+    its start's state and derivative, and with halved steps (one length per member) its length
+    (else that of the current step, as with a fixed step).
     """
     h, x, k1, previous = history[1:5]
     if previous is None:
         return x[members] + (tc - t)[:, None] * k1[members]
-    x_prev, f_prev = previous
-    return _hermite(x_prev[members], f_prev[members], x[members], k1[members], h, (1.0 + (tc - t) / h)[:, None])
+    x_prev, f_prev = previous[:2]
+    h_prev = previous[2] if len(previous) > 2 else h
+    h_prev = h_prev[members] if np.ndim(h_prev) else h_prev
+    return _hermite(x_prev[members], f_prev[members], x[members], k1[members],
+                    h_prev[:, None] if np.ndim(h_prev) else h_prev, (1.0 + (tc - t) / h_prev)[:, None])
 
 
 def _judge_members(loop, zeros: list[Zero], members: list[int], history: tuple, options) -> list[Zero]:
@@ -568,9 +669,8 @@ def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, q
 
     The members are judged together, a zero each, until none has another zero in its step.
     """
-    h = history[1]
     pending = np.flatnonzero(alive).tolist()
-    ends = np.broadcast_to(np.asarray(history[0], dtype=float) + h, next_zero.shape).tolist()  # each step's end
+    ends = np.broadcast_to(np.asarray(history[0], dtype=float) + history[1], next_zero.shape).tolist()  # each step's end
     while pending:
         index = next_zero.tolist()  # plain lists: this runs for every member at every step of the python engine
         rows = [i for i in pending if index[i] < len(predicted[i]) and predicted[i][index[i]].time <= ends[i]]
@@ -592,7 +692,7 @@ def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, q
 def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
                            options) -> bool:
     """A member whose state ran away next to its coming zero stops there if the zero may stop a run."""
-    h, step, step_new = history[1], history[5], history[6]
+    h, step, step_new = _step_length(history, i), history[5], history[6]
     t = _step_start(history, i)
     zeros = predicted[i]
     name = loop.controller.singularity.denominator
@@ -628,17 +728,19 @@ def _sign_changes(loop, d0, d1, seen, alive, status, stop_time, quantity, t, h, 
                   options) -> None:
     """Zeros of the denominator between step ends (controllers without a prediction).
 
-    ``d0, d1``: each member's denominator at the step's start and end; ``t``: the step's start,
-    one for all members or one per member (the compiled batch engine's members each have theirs).
+    ``d0, d1``: each member's denominator at the step's start and end; ``t``, ``h``: the step's start
+    and length, one for all members or one per member (the compiled batch engine's members each
+    have theirs).
     """
     info = loop.controller.singularity
     d0, d1 = np.asarray(d0, dtype=float), np.asarray(d1, dtype=float)
     starts = np.broadcast_to(np.asarray(t, dtype=float), d0.shape)
+    lengths = np.broadcast_to(np.asarray(h, dtype=float), d0.shape)
     definite = (np.abs(d0) > rounding(d0)) & (np.abs(d1) > rounding(d1))
     for i in np.flatnonzero(alive & definite & (np.sign(d0) != np.sign(d1))):
         s = d0[i] / (d0[i] - d1[i])
-        tc = starts[i] + s * h
-        z = Zero("crossing", float(tc), float(tc), slope=float((d1[i] - d0[i]) / h))
+        tc = starts[i] + s * lengths[i]
+        z = Zero("crossing", float(tc), float(tc), slope=float((d1[i] - d0[i]) / lengths[i]))
         zj = judge(loop, z, tc, x[i] + s * (x_new[i] - x[i]), options.rtol, options.atol,
                    references=loop.references.member(i))
         seen[i].append(zj)
