@@ -4,6 +4,7 @@ Run:  python benchmarks/bench_study.py [--samples 1000] [--repeats 3]
       python benchmarks/bench_study.py --throughput     # run_batch per variant at the chosen steps
       python benchmarks/bench_study.py --baselines      # each baseline's batch: python vs compiled engine
       python benchmarks/bench_study.py --tracking       # a tracking batch around paper-tracking: runs/s
+      python benchmarks/bench_study.py --halving        # damped: halved 0.08-s steps against fixed 0.0025 s
 
 Prints, for ``study-positioning`` (1000 initial states, seed 0, the compiled batch engine): the
 wall and CPU time of ``run_study`` with ``study.step = "auto"`` and halved steps (the shipped
@@ -21,6 +22,10 @@ accuracy check of 16 members: wall, CPU, 100-s runs per wall second and the stat
 ``flatness``) from the ``study-positioning`` states over the study's 150 s at a step of 0.02 s,
 on the python and the compiled batch engine in turns: wall times (the prediction of the zeros
 included), their ratio, and whether the two agree on every status.
+
+``--halving``: the damped variant (1000 states, 150 s) with halved steps at 0.08 s and 0.04 s and
+with fixed steps of 0.005 s, each against fixed steps of 0.0025 s: wall time, statuses changed
+and the largest relative difference of the final states.
 
 ``--tracking``: ``run_batch`` of the paper's tracking test (``paper-tracking``, 100 s) from
 ``--samples`` initial states around the paper's (seed 0: xi1 and xi1' on their reference, so
@@ -104,6 +109,37 @@ def throughput(samples: int, repeats: int) -> None:
               f"completed {record.fraction('completed'):.1%}")
 
 
+def halving(samples: int) -> None:
+    """The damped variant with halved 0.08-s steps against fixed steps of 0.0025 s: statuses, final states."""
+    from dataclasses import replace
+
+    sc = labc.load_scenario("study-positioning")
+    settings = S.study_settings(sc)
+    states = S.sample_initial_states(settings, samples, seed=0)
+    loop = S.variant_loop(sc, settings, "damped", states)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    span = (0.0, sc.duration)
+    zeros = B.member_zeros(loop, x0, *span)
+    options = replace(S.batch_options(sc, settings), accuracy_members=0)
+    runs = {}
+    for name, step, local in (("fixed 0.0025 s", 0.0025, None), ("fixed 0.005 s", 0.005, None),
+                              ("halved 0.08 s", 0.08, settings.accuracy),
+                              ("halved 0.04 s", 0.04, scaled_tolerance(settings.accuracy, 0.04))):
+        start = time.perf_counter()
+        runs[name] = B.run_batch(loop, x0, span, replace(options, step=step, local_tolerance=local),
+                                 engine="compiled", predicted=zeros)
+        print(f"{name:15s} wall {time.perf_counter() - start:6.2f} s  completed {runs[name].fraction('completed'):.1%}")
+    fine = runs["fixed 0.0025 s"]
+    for name, record in runs.items():
+        if record is fine:
+            continue
+        done = (record.status == "completed") & (fine.status == "completed")
+        relative = np.max(np.abs(record.final_state[done] - fine.final_state[done]), axis=1) \
+            / np.max(np.abs(x0[done]), axis=1)
+        print(f"{name:15s} against fixed 0.0025 s: {int(np.sum(record.status != fine.status))} status changes, "
+              f"final states within {np.max(relative):.1e} (relative to the initial state)")
+
+
 def tracking(samples: int, repeats: int) -> None:
     """A tracking batch around the paper's test: the chosen step and coarser ones, runs per wall second."""
     from dataclasses import replace
@@ -173,7 +209,11 @@ def main() -> None:
     parser.add_argument("--throughput", action="store_true", help="run_batch per variant at the chosen steps")
     parser.add_argument("--baselines", action="store_true", help="each baseline's batch: python vs compiled")
     parser.add_argument("--tracking", action="store_true", help="a tracking batch around paper-tracking: runs/s")
+    parser.add_argument("--halving", action="store_true", help="damped: halved 0.08-s steps against fixed 0.0025 s")
     args = parser.parse_args()
+    if args.halving:
+        halving(args.samples)
+        return
     if args.tracking:
         tracking(args.samples, args.repeats)
         return
