@@ -260,7 +260,7 @@ def _baseline_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end
 
 @numba.njit(cache=True, error_model="numpy")
 def _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, t0, h, bound, tol,
-                 acc, row_index, counts, bands, table, k_table):
+                 acc, row_index, counts, bands, table, k_table, zeros_t, zero_ptr, rec_f, rec_x):
     """Advance member ``b`` of an LABC batch up to step ``k_end`` or until it hands back (module docstring).
 
     LABC's own loop, of fixed length 6 and with the law's signals inlined at each of its three
@@ -270,6 +270,9 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_
     With ``tol > 0`` a step is halved where its estimated error is too large
     (:mod:`labc.simulate.halving`): ``NODE[b]`` is the member's node (level, index) in step k's
     halvings, ``HL[b]`` the length of its last step kept, of the one before, and the last one's start.
+    The zeros ``zeros_t[zero_ptr[b, 0]:zero_ptr[b, 1]]`` (a bounded law's, which no zero stops) are not
+    handed back: each step that reaches one records its history in ``rec_f``, ``rec_x``, for Python to
+    judge them all after the run.
     """
     sig = np.empty(_N_SIGNALS)
     row = np.empty(row_index.shape[0])
@@ -340,6 +343,13 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_
         HL[b, 0] = hs
         HL[b, 2] = ts
         DH[b, 0] = DH[b, 1]
+        j = zero_ptr[b, 0]
+        while j < zero_ptr[b, 1] and zeros_t[j] <= ts + hs:  # recorded, judged after the run
+            rec_f[j, 0], rec_f[j, 1], rec_f[j, 2] = ts, hs, HL[b, 1]
+            for i in range(6):
+                rec_x[j, 0, i], rec_x[j, 1, i], rec_x[j, 2, i], rec_x[j, 3, i] = x[i], k1[i], H[b, 2, i], H[b, 3, i]
+            j += 1
+        zero_ptr[b, 0] = j
         if zero_time[b] <= ts + hs:  # a predicted zero in (ts, ts + hs]: the crossing analysis judges it
             XN[b] = xs
             k_now[b] = k
@@ -364,15 +374,16 @@ def _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
 def advance_members(fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, t0, h, bound, tol,
-                    acc, row_index, counts, bands, table, k_table):
+                    acc, row_index, counts, bands, table, k_table, zeros_t, zero_ptr, rec_f, rec_x):
     """Every member of an LABC batch that is running (or resuming) up to step ``k_end``, over all cores.
 
     ``table``: the shared references at the stage times of steps ``k_table`` on
-    (:func:`reference_table`), or an empty one."""
+    (:func:`reference_table`), or an empty one; ``zeros_t`` to ``rec_x``: the zeros recorded instead of
+    handed back (:func:`_labc_member`)."""
     for b in numba.prange(X.shape[0]):
         if code[b] == RUNNING or code[b] == START or code[b] == RESUME:
             _labc_member(b, fp, ip, X, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time, t0, h, bound,
-                         tol, acc, row_index, counts, bands, table, k_table)
+                         tol, acc, row_index, counts, bands, table, k_table, zeros_t, zero_ptr, rec_f, rec_x)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
@@ -441,6 +452,19 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     next_zero = np.zeros(B, dtype=int)
     zero_time = np.array([zs[0].time if zs else np.inf for zs in predicted] if predicted is not None
                          else np.full(B, np.inf))
+    # A bounded law's zeros stop no run: each member records the steps that reach its zeros and goes on,
+    # and they are all judged after the run (the same history, so the same verdicts as handed back one by one).
+    deferred = law == "labc" and bounded and predicted is not None
+    sizes = np.array([len(zs) for zs in predicted] if deferred else np.zeros(B), dtype=np.int64)
+    zero_ptr = np.zeros((B, 2), dtype=np.int64)
+    zero_ptr[:, 1] = np.cumsum(sizes)
+    zero_ptr[:, 0] = zero_ptr[:, 1] - sizes
+    zero_first = zero_ptr[:, 0].copy()
+    zeros_t = np.array([z.time for zs in predicted for z in zs] if deferred else [], dtype=float)
+    rec_f = np.zeros((len(zeros_t), 3))
+    rec_x = np.zeros((len(zeros_t), 4, x.shape[1]))
+    if deferred:
+        zero_time[:] = np.inf
     seen: list[list] = [[] for _ in range(B)]
     status = np.full(B, Status.COMPLETED.value, dtype=object)
     stop_time = np.full(B, np.nan)
@@ -490,6 +514,8 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                     code[i] = STOPPED  # singular at the zero: the state stays the one before the step
         starts, lengths = HL[:, 2], HL[:, 0]
         first = first_steps()
+        if deferred:
+            next_zero[:] = zero_ptr[:, 0] - zero_first  # the zeros each member has recorded
         for i in np.flatnonzero(code == RUNAWAY):
             k = int(k_now[i])
             t_bad = t0 if k < 0 else float(starts[i] + lengths[i])
@@ -504,6 +530,28 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                              H[:, 0], XN, bounded, options)
             code[changed & alive] = RESUME  # no zero there, or one the law passes
             code[changed & ~alive] = STOPPED  # singular: the state stays the one before the step
+
+    def judge_recorded() -> None:
+        """Judge the zeros the members recorded (a bounded law's: none stops a run), each with its step's history."""
+        reached = zero_ptr[:, 0] - zero_first
+        members = np.repeat(np.arange(B), reached)
+        if not len(members):
+            return
+        rows = np.concatenate([np.arange(zero_first[i], zero_ptr[i, 0]) for i in np.flatnonzero(reached)])
+        zeros = [predicted[i][j] for i, n in zip(np.flatnonzero(reached), reached[reached > 0]) for j in range(n)]
+        judged: list = [None] * len(rows)
+        for first_step in (True, False):  # on the first step there is no step before to interpolate with
+            pick = np.flatnonzero((rec_f[rows, 0] == t0) == first_step)
+            if not len(pick):
+                continue
+            previous = None if first_step else (rec_x[:, 2], rec_x[:, 3], rec_f[:, 2])
+            steps = (rec_f[:, 0], rec_f[:, 1], rec_x[:, 0], rec_x[:, 1], previous, None, None)
+            for r, z in zip(pick, PB._judge_members(loop, [zeros[r] for r in pick], members[pick], steps, options,
+                                                    history_rows=rows[pick])):
+                judged[r] = z
+        for i, z in zip(members.tolist(), judged):
+            seen[i].append(z)
+        next_zero[:] = reached
 
     # Members that share time-varying references (one program set, the same constants) read them from one
     # table of every stage time instead of each running the programs (the same floats: the same programs at
@@ -527,7 +575,7 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
                     if law == "labc":
                         advance_members(fp, ip, x, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps, zero_time,
                                         t0, h, options.divergence_bound, tol, acc, row_index, counts, bands, table,
-                                        k_table)
+                                        k_table, zeros_t, zero_ptr, rec_f, rec_x)
                     else:
                         advance_baseline_members(fp, ip, x, F, U, XN, H, DH, HL, NODE, code, k_now, k_end, n_steps,
                                                  zero_time, scan_signs, t0, h, options.divergence_bound, tol, acc,
@@ -547,6 +595,8 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
         code[running] = STOPPED
     if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
         progress(n_steps - reported)
+    if deferred:
+        judge_recorded()
     metrics = summary.result(status == Status.COMPLETED.value)
     return PB.BatchRecord(status=status.astype(str), stop_time=stop_time, quantity=quantity, summary=metrics,
                           zeros=seen, final_state=x,

@@ -654,12 +654,18 @@ def _states_at(members: np.ndarray, tc: np.ndarray, t: np.ndarray, history: tupl
                     h_prev[:, None] if np.ndim(h_prev) else h_prev, (1.0 + (tc - t) / h_prev)[:, None])
 
 
-def _judge_members(loop, zeros: list[Zero], members: list[int], history: tuple, options) -> list[Zero]:
-    """Member ``members[r]``'s zero ``zeros[r]``, judged with its state there, all rows at once."""
+def _judge_members(loop, zeros: list[Zero], members: list[int], history: tuple, options,
+                   history_rows: np.ndarray | None = None) -> list[Zero]:
+    """Member ``members[r]``'s zero ``zeros[r]``, judged with its state there, all rows at once.
+
+    ``history_rows``: the rows of ``history`` that hold each zero's step, when they are not the
+    members' own (steps recorded one per zero, :func:`labc.compiled.batch.run_batch_compiled`).
+    """
     rows = np.asarray(members, dtype=int)
+    steps = rows if history_rows is None else np.asarray(history_rows, dtype=int)
     tc = np.array([z.time for z in zeros], dtype=float)
-    starts = np.array([_step_start(history, i) for i in members], dtype=float)
-    return judge_many(loop, zeros, np.maximum(tc, starts), _states_at(rows, tc, starts, history), options.rtol,
+    starts = np.array([_step_start(history, i) for i in steps], dtype=float)
+    return judge_many(loop, zeros, np.maximum(tc, starts), _states_at(steps, tc, starts, history), options.rtol,
                       options.atol, members=rows)
 
 
