@@ -25,7 +25,8 @@ included), their ratio, and whether the two agree on every status.
 
 ``--halving``: the damped variant (1000 states, 150 s) with halved steps at 0.08 s and 0.04 s and
 with fixed steps of 0.005 s, each against fixed steps of 0.0025 s: wall time, statuses changed
-and the largest relative difference of the final states.
+and the largest relative difference of the final states; and the python batch engine's wall
+time for 40 and 160 of those members over 20 s, halved at 0.08 s and fixed at 0.005 s.
 
 ``--tracking``: ``run_batch`` of the paper's tracking test (``paper-tracking``, 100 s) from
 ``--samples`` initial states around the paper's (seed 0: xi1 and xi1' on their reference, so
@@ -130,6 +131,16 @@ def halving(samples: int) -> None:
                                  engine="compiled", predicted=zeros)
         print(f"{name:15s} wall {time.perf_counter() - start:6.2f} s  completed {runs[name].fraction('completed'):.1%}")
     fine = runs["fixed 0.0025 s"]
+    print("the python batch engine, 40 and 160 of those members over 20 s (wall s):")
+    for n in (40, 160):
+        few = S.variant_loop(sc, settings, "damped", states[:n])
+        x_few = few.initial_state(0.0, few.plant.from_chained(states[:n]))
+        walls = []
+        for step, local in ((0.08, settings.accuracy), (0.005, None)):
+            start = time.perf_counter()
+            B.run_batch(few, x_few, (0.0, 20.0), replace(options, step=step, local_tolerance=local), engine="python")
+            walls.append(time.perf_counter() - start)
+        print(f"  {n:4d} members: halved 0.08 s {walls[0]:6.2f}, fixed 0.005 s {walls[1]:6.2f}")
     for name, record in runs.items():
         if record is fine:
             continue

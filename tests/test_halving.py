@@ -133,10 +133,29 @@ def test_the_python_engine_halves_the_same_steps(damped_case):
     np.testing.assert_array_equal(python.status, compiled.status)
     assert [[(z.time, z.verdict) for z in zs] for zs in python.zeros] == \
         [[(z.time, z.verdict) for z in zs] for zs in compiled.zeros]
-    np.testing.assert_allclose(compiled.final_state, python.final_state, rtol=1e-9, atol=1e-13)
+    # The same steps and the same floats: the law's arithmetic is the same in NumPy and in the kernel.
+    np.testing.assert_array_equal(compiled.final_state, python.final_state)
     for key in python.summary:
-        np.testing.assert_allclose(np.asarray(compiled.summary[key], float), np.asarray(python.summary[key], float),
-                                   rtol=1e-9, atol=1e-13, err_msg=key)
+        np.testing.assert_array_equal(np.asarray(compiled.summary[key], float), np.asarray(python.summary[key], float),
+                                      err_msg=key)
+
+
+def test_members_at_their_own_times_read_their_own_plans():
+    """Halved members drift apart in time; the python engine then steps the members of each node together, each
+    member's plan read at its node's time (a plan is one row per member: one time for all rows)."""
+    sc = labc.load_scenario("study-positioning")
+    settings = S.study_settings(sc)
+    states = S.sample_initial_states(settings, 3, seed=3)
+    loop = S.variant_loop(sc, settings, "planned", states)
+    x0 = loop.plant.from_chained(states)
+    options = dataclasses.replace(S.batch_options(sc, settings), step=0.08, local_tolerance=1e-9)
+    python = run_batch(loop, x0, (0.0, 3.0), options, engine="python")
+    compiled = run_batch(loop, x0, (0.0, 3.0), options, engine="compiled")
+    fixed = run_batch(loop, x0, (0.0, 3.0), dataclasses.replace(options, local_tolerance=None), engine="compiled")
+    assert not np.array_equal(compiled.final_state, fixed.final_state)  # steps were halved
+    np.testing.assert_array_equal(python.status, compiled.status)
+    # Horner's rule in the kernel, NumPy's polyval in Python: the plans agree to rounding (as with fixed steps).
+    np.testing.assert_allclose(compiled.final_state, python.final_state, rtol=1e-9, atol=1e-12)
 
 
 def test_a_baseline_halves_its_steps_on_both_engines():

@@ -92,7 +92,8 @@ class RunSummary:
         k = t.shape[0]
         if k == 0:
             return
-        t_rows = np.ascontiguousarray(t if t.ndim == 1 else t.reshape(k, -1)[:, 0])
+        # One time per row, or per row and member (a batch's members each at their own time: halved steps).
+        t_rows = np.ascontiguousarray(np.broadcast_to(t.reshape(k, -1), (k, self.members)))
         rows = np.empty((k, self.members, len(self.row_names)))
         for j, name in enumerate(self.row_names):
             rows[:, :, j] = np.broadcast_to(np.asarray(signals[name], dtype=float), (k,) + self.shape).reshape(

@@ -591,7 +591,9 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
     except KeyboardInterrupt:
         running = np.isin(code, (RUNNING, START, RESUME, AT_ZERO, RUNAWAY, SIGN_CHANGE))
         status[running] = Status.INTERRUPTED.value
-        stop_time[running] = (HL[:, 2] + HL[:, 0])[running]  # where the member's state is: its last step's end
+        # Where the member's state is: its last step's end, or its start for a step still being judged.
+        pending = (code == AT_ZERO) | (code == SIGN_CHANGE)
+        stop_time[running] = np.where(pending, HL[:, 2], HL[:, 2] + HL[:, 0])[running]
         code[running] = STOPPED
     if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
         progress(n_steps - reported)

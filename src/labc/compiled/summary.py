@@ -16,9 +16,9 @@ _jit = numba.njit(cache=True, error_model="numpy")
 
 @_jit
 def summary_rows(acc, t, rows, active, n_errors, n_targets, n_peaks, n_minima, fraction, floor, tolerance):
-    """Fold rows ``rows[k, member, signal]`` at times ``t[k]`` into ``acc[member]``, active members only."""
+    """Fold rows ``rows[k, member, signal]`` at times ``t[k, member]`` into ``acc[member]``, active members only."""
     for b in range(acc.shape[0]):
         if active[b]:
             for k in range(t.shape[0]):
-                summary_row(acc[b], t[k], rows[k, b], n_errors, n_targets, n_peaks, n_minima, fraction,
+                summary_row(acc[b], t[k, b], rows[k, b], n_errors, n_targets, n_peaks, n_minima, fraction,
                                 floor, tolerance)

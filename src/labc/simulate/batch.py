@@ -45,7 +45,7 @@ class BatchOptions:
         RK4 step, seconds.
     local_tolerance : float or None
         None (default): every step is ``step`` long. A number: a step is halved, and its halves
-        again, up to ``step / 2**12`` (:data:`labc.compiled.batch.MAX_LEVEL`), wherever the error
+        again, up to ``step / 2**12`` (:data:`labc.simulate.halving.MAX_LEVEL`), wherever the error
         the order-3 formula embedded in RK4 estimates for it exceeds ``local_tolerance`` times
         the state's magnitude (at least 1); the steps that are kept end on the grid of
         ``step`` and between its points. For inputs that spike where the law's denominator
@@ -239,6 +239,9 @@ def run_batch(
 
     x = checked_states(loop, initial_states, sampled=True)
     sample_times = batch_sample_times(loop, options, len(x))
+    if sample_times is not None and tol is not None:
+        raise ScenarioError(f"BatchOptions.local_tolerance: {tol!r}, but the members run sampled (their input held "
+                            "between samples, the chained form's flow exact): no RK4 step to halve; leave it None")
     if sample_times is not None:
         return run_sampled_batch(loop, x, t_span, options, sample_times, progress, engine)
     record = _run_batch(loop, initial_states, t_span, options, progress, engine, predicted)
@@ -474,13 +477,13 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         with np.errstate(all="ignore"):
             return loop.evaluate(t, states)
 
-    def diverged(t: float, states: np.ndarray, u: np.ndarray, members: np.ndarray,
+    def diverged(t: float | np.ndarray, states: np.ndarray, u: np.ndarray, members: np.ndarray,
                  history: tuple | None = None) -> None:
         bad = members & alive & (runaway(states, bound).any(axis=1) | runaway(u, bound).any(axis=1))
         names = (*loop.state_names, *plant.input_names)
         for i in np.flatnonzero(bad):
             _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
-                            options, t, np.concatenate([states[i], u[i]]), names)
+                            options, float(t[i]) if np.ndim(t) else t, np.concatenate([states[i], u[i]]), names)
         alive[bad] = False
 
     step = evaluate(t0, x)
@@ -492,22 +495,43 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
     before: tuple[np.ndarray, np.ndarray, np.ndarray] = (x, f, np.full(B, h))
     tol = float(options.local_tolerance or 0.0)
     level, index = np.zeros(B, dtype=np.int64), np.zeros(B, dtype=np.int64)
+    now = np.full(B, t0)  # each member's time: the end of its last step kept
 
-    def take(ts: float, hs: float, members: np.ndarray, first: bool) -> np.ndarray:
-        """One RK4 step of length ``hs`` from ``ts`` for ``members`` (all at one node; ``first``: the run's first
-        step), judged and summarised as every engine does: the members that kept it."""
+    def take(ts: float | np.ndarray, hs: float | np.ndarray, members: np.ndarray, first: bool) -> np.ndarray:
+        """One RK4 step for ``members`` (``first``: the run's first step), judged and summarised as every engine
+        does: the members that kept it. The step starts at ``ts`` and lasts ``hs``: one time for all, or one
+        per member (halved steps, each member at its own node)."""
         nonlocal x, f, step, before
+        idx = np.flatnonzero(members)
+        # A few members (halved steps) are stepped alone: their own loop, the same floats.
+        part = _subset(loop, idx) if 2 * len(idx) <= B else loop
+        rows_of = (lambda a: a[idx]) if part is not loop else (lambda a: a)
+        tp, hp = (rows_of(ts), rows_of(hs)) if np.ndim(ts) else (ts, hs)
+        hc = hp[:, None] if np.ndim(hp) else hp  # against the states' rows
         with np.errstate(all="ignore"):
-            k1 = f
-            k2 = loop.derivative(ts + hs / 2, x + hs / 2 * k1, evaluate(ts + hs / 2, x + hs / 2 * k1))
-            k3 = loop.derivative(ts + hs / 2, x + hs / 2 * k2, evaluate(ts + hs / 2, x + hs / 2 * k2))
-            k4 = loop.derivative(ts + hs, x + hs * k3, evaluate(ts + hs, x + hs * k3))
-            x_new = np.where(members[:, None], x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4), x)
-            step_new = evaluate(ts + hs, x_new)
-            f_new = loop.derivative(ts + hs, x_new, step_new)
-            kept = members.copy()
-            for i in np.flatnonzero(members) if tol > 0 else ():
-                kept[i] = not too_coarse(hs, k4[i], f_new[i], x[i], x_new[i], tol, int(level[i]))
+            xp, k1 = rows_of(x), rows_of(f)
+            k2 = part.derivative(tp + hp / 2, xp + hc / 2 * k1, part.evaluate(tp + hp / 2, xp + hc / 2 * k1))
+            k3 = part.derivative(tp + hp / 2, xp + hc / 2 * k2, part.evaluate(tp + hp / 2, xp + hc / 2 * k2))
+            k4 = part.derivative(tp + hp, xp + hc * k3, part.evaluate(tp + hp, xp + hc * k3))
+            x_part = xp + hc / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            if part is loop:
+                x_part = np.where(members[:, None], x_part, x)
+            step_part = part.evaluate(tp + hp, x_part)
+            f_part = part.derivative(tp + hp, x_part, step_part)
+            signals = part.signals(tp + hp, x_part, step_part)
+        k1 = f
+        if part is loop:
+            x_new, f_new, step_new = x_part, f_part, step_part
+        else:  # back to the batch's rows (the other members' rows are not read: they are masked out)
+            x_new, f_new, k4 = x.copy(), f.copy(), _scattered_rows(k4, idx, B)
+            x_new[idx], f_new[idx] = x_part, f_part
+            step_new = _merged(step, _scattered_step(step_part, idx, B), members)
+            signals = {key: _scattered_rows(v, idx, B) if np.ndim(v) else v for key, v in signals.items()}
+        kept = members.copy()
+        with np.errstate(all="ignore"):
+            for i in idx if tol > 0 else ():
+                kept[i] = not too_coarse(float(hs[i]) if np.ndim(hs) else hs, k4[i], f_new[i], x[i], x_new[i], tol,
+                                         int(level[i]))
         previous = None if first else before
         history = (ts, hs, x, k1, previous, step, step_new)
         if not kept.any():
@@ -530,9 +554,10 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
             alive[kept & ~running] = False
         diverged(ts + hs, x_new, step_new.u, running, history)
         running &= alive
-        with np.errstate(all="ignore"):
-            summary.update({key: v[None] for key, v in loop.signals(ts + hs, x_new, step_new).items()}, running)
+        if running.any():  # (a member taken back to before a zero or a region's edge has stopped: not read)
+            summary.update({key: v[None] for key, v in signals.items()}, running)
         rows = kept[:, None]
+        now[kept] = (ts + hs)[kept] if np.ndim(ts) else ts + hs
         before = (np.where(rows, x, before[0]), np.where(rows, k1, before[1]), np.where(kept, hs, before[2]))
         x, f = np.where(rows, x_new, x), np.where(rows, f_new, f)
         step = _merged(step, step_new, kept)
@@ -540,31 +565,49 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
 
     chunk = max(1, n_steps // 200)
     reported = 0
-    t = t0
+    k_of = np.zeros(B, dtype=np.int64)  # each member's RK4 step: halved steps let members drift apart
+    # Members at different times are evaluated together when the references are shared (one row per
+    # member would be read at every time of the call instead: References.evaluate).
+    own_times = all(getattr(ref, "batch_shape", ()) == () for refs in (loop.references, loop.true_references)
+                    for ref in refs if ref is not None)
     try:
-        for k in range(n_steps):
-            t = t0 + k * h
-            pending = alive.copy()  # members inside step k
-            while pending.any():
-                i = int(np.flatnonzero(pending)[0])
-                j, q = int(level[i]), int(index[i])
-                members = pending & (level == j) & (index == q)
-                ts, hs = node_step(t0, k, h, j, q)
-                kept = take(ts, hs, members, k == 0 and q == 0)
-                coarse = members & ~kept
+        while True:
+            pending = alive & (k_of < n_steps)
+            if not pending.any():
+                break
+            members = np.flatnonzero(pending)
+            m0 = members[0]
+            node = (k_of[m0], level[m0], index[m0])
+            if np.all(k_of[members] == node[0]) and np.all(level[members] == node[1]) \
+                    and np.all(index[members] == node[2]):  # one node for all (always, with fixed steps)
+                ts, hs = node_step(t0, int(node[0]), h, int(node[1]), int(node[2]))
+                groups = [(ts, hs, pending, bool(node[0] == 0 and node[2] == 0))]
+            elif own_times:  # each member at its own node, all stepped together
+                starts, lengths = t0 + k_of * h, np.full(B, h)  # level 0: node_step's floats
+                for m in np.flatnonzero(pending & (level > 0)):
+                    starts[m], lengths[m] = node_step(t0, int(k_of[m]), h, int(level[m]), int(index[m]))
+                first = pending & (k_of == 0) & (index == 0)  # no step before theirs: apart
+                groups = [(starts, lengths, g, one) for g, one in ((first, True), (pending & ~first, False))
+                          if g.any()]
+            else:  # references of one row per member read one time for all: the members of each node together
+                nodes = {(int(k_of[m]), int(level[m]), int(index[m])) for m in members}
+                groups = [(*node_step(t0, kk, h, j, q), pending & (k_of == kk) & (level == j) & (index == q),
+                           kk == 0 and q == 0) for kk, j, q in sorted(nodes)]
+            for ts, hs, group, first_step in groups:
+                kept = take(ts, hs, group, first_step)
+                coarse = group & ~kept
                 level[coarse] += 1
                 index[coarse] *= 2
                 for m in np.flatnonzero(kept):  # the node after, in the walk of the step's halvings
-                    _, level[m], index[m] = after_node(k, int(level[m]), int(index[m]))
-                pending &= alive & ~(kept & (level == 0) & (index == 0))
-            if progress is not None and (k + 1) % chunk == 0:
-                progress(chunk)
-                reported += chunk
-            if not alive.any():
-                break
+                    k_of[m], level[m], index[m] = after_node(int(k_of[m]), int(level[m]), int(index[m]))
+            if progress is not None:
+                steps_done = int(np.min(k_of[alive], initial=n_steps))  # every member is past these steps
+                while steps_done - reported >= chunk:
+                    progress(chunk)
+                    reported += chunk
     except KeyboardInterrupt:
         status[alive] = Status.INTERRUPTED.value
-        stop_time[alive] = t
+        stop_time[alive] = now[alive]
         alive[:] = False
     if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
         progress(n_steps - reported)  # members that all stopped early: the bar completes (not when interrupted)
@@ -574,6 +617,28 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                        simulator={"kind": "batch", "engine": "python", "integrator": "RK4", "step": h,
                                   "local_tolerance": options.local_tolerance, "members": B,
                                   "verdict_rtol": options.rtol, "verdict_atol": options.atol, "notes": notes})
+
+
+def _scattered_rows(values: np.ndarray, idx: np.ndarray, size: int) -> np.ndarray:
+    """Rows ``idx`` of a batch of ``size`` rows (the others NaN) from the rows of ``values``."""
+    values = np.asarray(values)
+    out = np.full((size,) + values.shape[1:], np.nan, dtype=values.dtype if values.dtype.kind == "f" else float)
+    out[idx] = values
+    return out
+
+
+def _scattered_step(step, idx: np.ndarray, size: int):
+    """A loop evaluation of some members (rows ``idx``) as one of the batch's ``size`` rows (the others NaN)."""
+    from labc.controllers.base import Evaluation
+    from labc.simulate.loop import LoopStep
+
+    def rows(values):
+        return None if values is None else _scattered_rows(values, idx, size) if np.ndim(values) else values
+
+    ev = step.evaluation
+    evaluation = Evaluation(u=rows(ev.u), signals={name: rows(v) for name, v in ev.signals.items()},
+                            memory=ev.memory, state_rate=rows(ev.state_rate))
+    return LoopStep(u=rows(step.u), evaluation=evaluation)
 
 
 def _merged(step, step_new, rows: np.ndarray):
@@ -608,6 +673,7 @@ def _left_region(loop: ClosedLoop, x: np.ndarray, x_new: np.ndarray, t: float, h
         return
     m_old = loop.region_margin(x[out])
     status[out], quantity[out] = Status.LEFT_REGION.value, loop.plant.validity_signal
+    t, h = (t[out], h[out]) if np.ndim(t) else (t, h)  # one step for all, or one per member
     stop_time[out] = t + h * m_old / (m_old - m_new[out])
     alive[out] = False
     x_new[out] = x[out]

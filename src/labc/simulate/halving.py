@@ -9,13 +9,14 @@ lengths into RK4 step ``k`` (:func:`node_step`, :func:`next_node`).
 
 The error estimate is free: RK4's stages k1, k2, k3 with the derivative at the step's end in
 place of k4, weighted (1/6, 1/3, 1/3, 1/6), form an order-3 formula (it meets the order
-conditions up to order 3), so ``h/6 (k4 - f(x_new))`` estimates the error of that formula, an
-upper bound for RK4's own. The derivative at the step's end is the next step's k1, which the
-engines compute anyway.
+conditions up to order 3), so ``h/6 (k4 - f(x_new))`` estimates the error of that formula,
+which for small steps is larger than RK4's own (of order h^4 against h^5). The derivative at the
+step's end is the next step's k1, which the engines compute anyway.
 
 The functions are plain arithmetic on floats and 1-D arrays: the python batch engine calls
 them as they are and Numba compiles them into the compiled batch engine's kernels
-(``register_jitable``), so both engines take the same steps.
+(``register_jitable``), so both engines take the same steps. The members of a batch walk their
+halvings each at its own pace: the python engine steps them together, each at its own time.
 """
 
 from __future__ import annotations
