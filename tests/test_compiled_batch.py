@@ -71,7 +71,9 @@ def test_tracking_batch_agrees_and_reports_every_step(study_case):
 
 @pytest.mark.parametrize("controller,expected", [
     ("cascade", {"completed"}),  # no denominator: nothing to judge
-    ("sigma", {"completed", "singular", "diverged"}),  # zeros of xi1 found as sign changes, not predicted
+    # zeros of xi1 found as sign changes, not predicted; a member that runs away first, next to the pole, is
+    # singular at the zero just ahead, as a single run says (no member of this sample really diverges)
+    ("sigma", {"completed", "singular"}),
     ("flatness", {"singular"}),  # zeros of u1 predicted, then judged
 ])
 def test_baselines_on_the_compiled_batch_engine_agree_with_the_python_engine(study_case, controller, expected):

@@ -176,6 +176,30 @@ def test_a_baseline_halves_its_steps_on_both_engines():
     assert not np.array_equal(compiled.final_state, fixed.final_state)  # steps were halved
 
 
+def test_a_halved_approach_to_a_pole_is_singular_as_in_a_single_run():
+    """Halved steps approach the sigma-process's pole (xi1 = 0) until u2 runs away before the sign changes: the
+    zero just ahead (the denominator extrapolated, as a single run does) is judged, and the run is singular there."""
+    from labc.analysis.compare import scenario_for
+    from labc.simulate import closed_loop
+
+    study = labc.load_scenario("study-positioning")
+    states = S.sample_initial_states(S.study_settings(study), 200, seed=0)[[0, 14, 24]]
+    variant = scenario_for(study, "sigma")
+    loop = closed_loop(variant)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    options = BatchOptions(step=0.08, tolerance=1e-3, local_tolerance=1e-6)
+    batches = [run_batch(loop, x0, (0.0, 10.0), options, engine=engine) for engine in ("compiled", "python")]
+    for i, state in enumerate(states):
+        data = variant.to_dict()
+        data.update(initial={"xi": list(state[:3]), "xi_dot": list(state[3:])}, duration=10.0)
+        single = labc.simulate(labc.scenario_from_dict(data))
+        assert single.status.value == "singular"
+        for batch in batches:
+            assert batch.status[i] == "singular" and batch.quantity[i] == "sigma_xi1"
+            assert batch.stop_time[i] == pytest.approx(single.stop.time, abs=5e-4)
+    np.testing.assert_array_equal(batches[0].stop_time, batches[1].stop_time)
+
+
 def test_the_step_choice_and_the_accuracy_check_halve_the_tolerance_with_the_step(damped_case):
     sc, settings, _states, loop, x0 = damped_case
     options = S.batch_options(sc, settings)

@@ -556,8 +556,14 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         running &= alive
         if running.any():  # (a member taken back to before a zero or a region's edge has stopped: not read)
             summary.update({key: v[None] for key, v in signals.items()}, running)
-        rows = kept[:, None]
         now[kept] = (ts + hs)[kept] if np.ndim(ts) else ts + hs
+        if not (alive & ~kept & (k_of < n_steps)).any() and not np.ndim(hs):
+            # Every member still running took this step (always, with fixed steps): the other rows are of members
+            # that stopped or finished, whose x_new is their x and whose other rows are not read again.
+            before = (x, k1, np.full(B, hs))
+            x, f, step = x_new, f_new, step_new
+            return kept
+        rows = kept[:, None]
         before = (np.where(rows, x, before[0]), np.where(rows, k1, before[1]), np.where(kept, hs, before[2]))
         x, f = np.where(rows, x_new, x), np.where(rows, f_new, f)
         step = _merged(step, step_new, kept)
@@ -578,8 +584,8 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
             members = np.flatnonzero(pending)
             m0 = members[0]
             node = (k_of[m0], level[m0], index[m0])
-            if np.all(k_of[members] == node[0]) and np.all(level[members] == node[1]) \
-                    and np.all(index[members] == node[2]):  # one node for all (always, with fixed steps)
+            if tol <= 0 or (np.all(k_of[members] == node[0]) and np.all(level[members] == node[1])
+                            and np.all(index[members] == node[2])):  # one node for all (always, with fixed steps)
                 ts, hs = node_step(t0, int(node[0]), h, int(node[1]), int(node[2]))
                 groups = [(ts, hs, pending, bool(node[0] == 0 and node[2] == 0))]
             elif own_times:  # each member at its own node, all stepped together
@@ -598,7 +604,12 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                 coarse = group & ~kept
                 level[coarse] += 1
                 index[coarse] *= 2
-                for m in np.flatnonzero(kept):  # the node after, in the walk of the step's halvings
+                if tol <= 0:  # fixed steps: every member is at the start of the same whole step
+                    k_of[kept] += 1
+                    continue
+                whole_step = kept & (level == 0)  # after_node of a whole step: the next one, whole
+                k_of[whole_step] += 1
+                for m in np.flatnonzero(kept & ~whole_step):  # the node after, in the walk of the step's halvings
                     k_of[m], level[m], index[m] = after_node(int(k_of[m]), int(level[m]), int(index[m]))
             if progress is not None:
                 steps_done = int(np.min(k_of[alive], initial=n_steps))  # every member is past these steps
@@ -763,10 +774,16 @@ def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, q
 
 def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
                            options) -> bool:
-    """A member whose state ran away next to its coming zero stops there if the zero may stop a run."""
+    """A member whose state ran away next to its coming zero stops there if the zero may stop a run.
+
+    The coming zero is the next predicted one, within the approach window; for a law whose zeros
+    are not predicted (``predicted`` None), the zero just ahead on the line through the denominator's
+    values at the step's ends, as a single run extrapolates it (:func:`labc.simulate.stops._extrapolated`).
+    """
+    from labc.simulate.stops import _extrapolated
+
     h, step, step_new = _step_length(history, i), history[5], history[6]
     t = _step_start(history, i)
-    zeros = predicted[i]
     name = loop.controller.singularity.denominator
     d0 = float(np.asarray(step.evaluation.signals[name])[i])
     d1 = float(np.asarray(step_new.evaluation.signals[name])[i])
@@ -774,12 +791,20 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
         d1, slope = d0, 0.0
     else:
         slope = (d1 - d0) / h
-    if next_zero[i] >= len(zeros) or zeros[next_zero[i]].time > t + h + approach_window(d1, slope, 2 * h):
-        return False
-    z = _judge_members(loop, [zeros[next_zero[i]]], [i], history, options)[0]
+    if predicted is None:
+        ahead = _extrapolated(t + h, d1, slope)
+        if ahead is None:
+            return False
+    else:
+        zeros = predicted[i]
+        if next_zero[i] >= len(zeros) or zeros[next_zero[i]].time > t + h + approach_window(d1, slope, 2 * h):
+            return False
+        ahead = zeros[next_zero[i]]
+    z = _judge_members(loop, [ahead], [i], history, options)[0]
     if not may_stop_run(z, bounded):
         return False
-    next_zero[i] += 1
+    if predicted is not None:
+        next_zero[i] += 1
     seen[i].append(z)
     status[i], stop_time[i] = Status.SINGULAR.value, z.time
     quantity[i] = loop.controller.singularity.denominator
@@ -789,7 +814,7 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
 def _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options,
                     t: float, values: np.ndarray, names: tuple[str, ...]) -> None:
     """Member i's state or input ran away at ``t``: the approach to its coming zero (singular), or diverged."""
-    if history is not None and predicted is not None and _stopped_by_zero_ahead(
+    if history is not None and loop.controller.singularity is not None and _stopped_by_zero_ahead(
             loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options):
         return
     status[i], stop_time[i] = Status.DIVERGED.value, t
