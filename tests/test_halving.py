@@ -200,6 +200,29 @@ def test_a_halved_approach_to_a_pole_is_singular_as_in_a_single_run():
     np.testing.assert_array_equal(batches[0].stop_time, batches[1].stop_time)
 
 
+def test_a_divergence_far_from_a_zero_is_not_made_singular():
+    """A run that diverges while the sigma-process's xi1 happens to fall: the line through xi1 reaches zero
+    seconds ahead, past the end of the run, and neither a single run nor a batch takes that for the pole."""
+    from labc.analysis.compare import scenario_for
+    from labc.simulate import closed_loop
+
+    study = labc.load_scenario("study-positioning")
+    states = S.sample_initial_states(S.study_settings(study), 8, seed=1)[[2, 6]]
+    variant = scenario_for(study, "sigma")
+    loop = closed_loop(variant)
+    x0 = loop.initial_state(0.0, loop.plant.from_chained(states))
+    options = BatchOptions(step=0.08, tolerance=1e-3, divergence_bound=5.0)
+    for engine in ("python", "compiled"):
+        batch = run_batch(loop, x0, (0.0, 4.0), options, engine=engine)
+        assert list(batch.status) == ["diverged", "diverged"] and np.all(batch.stop_time <= 4.0)
+    for state in states:
+        data = variant.to_dict()
+        data.update(initial={"xi": list(state[:3]), "xi_dot": list(state[3:])}, duration=4.0)
+        data.setdefault("simulation", {})["divergence_bound"] = 5.0
+        single = labc.simulate(labc.scenario_from_dict(data))
+        assert single.status.value == "diverged" and single.stop.time <= 4.0
+
+
 def test_the_step_choice_and_the_accuracy_check_halve_the_tolerance_with_the_step(damped_case):
     sc, settings, _states, loop, x0 = damped_case
     options = S.batch_options(sc, settings)

@@ -521,7 +521,7 @@ def run_batch_compiled(loop, initial_states: np.ndarray, t_span: tuple[float, fl
             t_bad = t0 if k < 0 else float(starts[i] + lengths[i])
             PB._runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity,
                                None if k < 0 else history(bool(first[i])), bounded, options, t_bad,
-                               np.concatenate([x[i], U[i]]), names)
+                               np.concatenate([x[i], U[i]]), names, t1)
             code[i] = STOPPED
         changed = code == SIGN_CHANGE
         if changed.any():

@@ -483,7 +483,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         names = (*loop.state_names, *plant.input_names)
         for i in np.flatnonzero(bad):
             _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
-                            options, float(t[i]) if np.ndim(t) else t, np.concatenate([states[i], u[i]]), names)
+                            options, float(t[i]) if np.ndim(t) else t, np.concatenate([states[i], u[i]]), names, t1)
         alive[bad] = False
 
     step = evaluate(t0, x)
@@ -617,8 +617,9 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
                     progress(chunk)
                     reported += chunk
     except KeyboardInterrupt:
-        status[alive] = Status.INTERRUPTED.value
-        stop_time[alive] = now[alive]
+        running = alive & (k_of < n_steps)  # members that finished their steps are complete
+        status[running] = Status.INTERRUPTED.value
+        stop_time[running] = now[running]
         alive[:] = False
     if progress is not None and reported < n_steps and not np.any(status == Status.INTERRUPTED.value):
         progress(n_steps - reported)  # members that all stopped early: the bar completes (not when interrupted)
@@ -773,12 +774,13 @@ def _zeros_in_step(loop, predicted, next_zero, seen, alive, status, stop_time, q
 
 
 def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded,
-                           options) -> bool:
+                           options, t_end: float = np.inf) -> bool:
     """A member whose state ran away next to its coming zero stops there if the zero may stop a run.
 
     The coming zero is the next predicted one, within the approach window; for a law whose zeros
     are not predicted (``predicted`` None), the zero just ahead on the line through the denominator's
-    values at the step's ends, as a single run extrapolates it (:func:`labc.simulate.stops._extrapolated`).
+    values at the step's ends, before the run's end ``t_end``, as a single run extrapolates it
+    (:func:`labc.simulate.stops._extrapolated`).
     """
     from labc.simulate.stops import _extrapolated
 
@@ -792,7 +794,7 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
     else:
         slope = (d1 - d0) / h
     if predicted is None:
-        ahead = _extrapolated(t + h, d1, slope)
+        ahead = _extrapolated(t + h, d1, slope, t_end)
         if ahead is None:
             return False
     else:
@@ -812,10 +814,10 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
 
 
 def _runaway_member(loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options,
-                    t: float, values: np.ndarray, names: tuple[str, ...]) -> None:
+                    t: float, values: np.ndarray, names: tuple[str, ...], t_end: float = np.inf) -> None:
     """Member i's state or input ran away at ``t``: the approach to its coming zero (singular), or diverged."""
     if history is not None and loop.controller.singularity is not None and _stopped_by_zero_ahead(
-            loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options):
+            loop, predicted, next_zero, seen, i, status, stop_time, quantity, history, bounded, options, t_end):
         return
     status[i], stop_time[i] = Status.DIVERGED.value, t
     quantity[i] = first_bad(names, values, options.divergence_bound)[0]

@@ -70,6 +70,7 @@ class StopRules:
                  bound: float, guard: float, compiled_prediction: bool = False) -> None:
         self.loop = loop
         self.t0 = t0
+        self.t1 = t1  # the run's end: no zero is extrapolated past it
         self.info = loop.controller.singularity
         self.bounded = self.info is None or self.info.bounded
         self.rtol, self.atol, self.bound, self.guard = rtol, atol, bound, guard
@@ -204,7 +205,7 @@ class StopRules:
             D, N = _signal(step, info.denominator), _signal(step, info.numerator)
             D_old = _signal(self.evaluate(t_old, y_old), info.denominator)
             slope = (D - D_old) / (t_new - t_old) if t_new > t_old else 0.0
-            z = self.zero_near(t_new, D, slope) if self.predicted else _extrapolated(t_new, D, slope)
+            z = self.zero_near(t_new, D, slope) if self.predicted else _extrapolated(t_new, D, slope, self.t1)
             if z is not None:
                 zj = judge_ahead(self.loop, z, (t_old, y_old), (t_new, y_new), self.rtol, self.atol)
                 if may_stop_run(zj, self.bounded):
@@ -282,9 +283,15 @@ def _scan_step(loop: ClosedLoop, sol, t_old: float, t_new: float, name: str) -> 
     return [z for z in find_zeros(s, values, noise, value) if t_old < z.time <= t_new]
 
 
-def _extrapolated(t: float, D: float, slope: float) -> Zero | None:
-    """A zero of the denominator just ahead, by linear extrapolation (controllers without a prediction)."""
+def _extrapolated(t: float, D: float, slope: float, end: float) -> Zero | None:
+    """A zero of the denominator just ahead, by linear extrapolation (controllers without a prediction).
+
+    None past ``end``, the end of the run: a state that runs away while the denominator merely falls
+    is no approach to a zero that the run would never reach.
+    """
     if slope == 0 or not np.isfinite(slope) or D * slope >= 0:
         return None
     tc = t - D / slope
+    if not tc <= end:
+        return None
     return Zero("crossing", tc, tc, slope=slope)
