@@ -30,6 +30,7 @@ from labc.outcome import Status
 from labc.simulate.halving import after_node, node_step, scaled_tolerance, too_coarse
 from labc.simulate.loop import ClosedLoop
 from labc.simulate.record import DIVERGENCE_BOUND, first_bad, judge, judge_many, rounding, runaway
+from labc.simulate.stops import extrapolated_zero
 
 #: Default RK4 step of the batch engine, seconds.
 DEFAULT_BATCH_STEP = 0.01
@@ -525,7 +526,7 @@ def _run_batch(loop: ClosedLoop, initial_states: np.ndarray, t_span: tuple[float
         else:  # back to the batch's rows (the other members' rows are not read: they are masked out)
             x_new, f_new, k4 = x.copy(), f.copy(), _scattered_rows(k4, idx, B)
             x_new[idx], f_new[idx] = x_part, f_part
-            step_new = _merged(step, _scattered_step(step_part, idx, B), members)
+            step_new = _merged(step, step_part, idx)
             signals = {key: _scattered_rows(v, idx, B) if np.ndim(v) else v for key, v in signals.items()}
         kept = members.copy()
         with np.errstate(all="ignore"):
@@ -639,32 +640,25 @@ def _scattered_rows(values: np.ndarray, idx: np.ndarray, size: int) -> np.ndarra
     return out
 
 
-def _scattered_step(step, idx: np.ndarray, size: int):
-    """A loop evaluation of some members (rows ``idx``) as one of the batch's ``size`` rows (the others NaN)."""
-    from labc.controllers.base import Evaluation
-    from labc.simulate.loop import LoopStep
-
-    def rows(values):
-        return None if values is None else _scattered_rows(values, idx, size) if np.ndim(values) else values
-
-    ev = step.evaluation
-    evaluation = Evaluation(u=rows(ev.u), signals={name: rows(v) for name, v in ev.signals.items()},
-                            memory=ev.memory, state_rate=rows(ev.state_rate))
-    return LoopStep(u=rows(step.u), evaluation=evaluation)
-
-
 def _merged(step, step_new, rows: np.ndarray):
-    """The loop evaluations ``step`` with the members ``rows`` (a mask) taken from ``step_new``."""
+    """The loop evaluations ``step`` with the members ``rows`` taken from ``step_new``.
+
+    ``rows``: a mask over the batch (``step_new`` of the batch's rows), or member indices (``step_new``
+    of those members only, in that order: a few members stepped alone).
+    """
     from labc.controllers.base import Evaluation
     from labc.simulate.loop import LoopStep
+
+    by_index = rows.dtype != bool
 
     def pick(old, new):
-        if old is None or new is None:
+        if old is None or new is None or np.ndim(old) == 0 or np.ndim(new) == 0:
             return new
-        old, new = np.asarray(old), np.asarray(new)
-        if old.shape != new.shape or old.ndim == 0:
+        out = np.array(old, dtype=np.result_type(old, new))
+        if out.shape[1:] != np.shape(new)[1:] or (not by_index and out.shape != np.shape(new)):
             return new
-        return np.where(rows.reshape(rows.shape + (1,) * (new.ndim - 1)), new, old)
+        out[rows] = new if by_index else np.asarray(new)[rows]
+        return out
 
     old, new = step.evaluation, step_new.evaluation
     signals = {name: pick(old.signals.get(name), value) for name, value in new.signals.items()}
@@ -780,10 +774,8 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
     The coming zero is the next predicted one, within the approach window; for a law whose zeros
     are not predicted (``predicted`` None), the zero just ahead on the line through the denominator's
     values at the step's ends, before the run's end ``t_end``, as a single run extrapolates it
-    (:func:`labc.simulate.stops._extrapolated`).
+    (:func:`labc.simulate.stops.extrapolated_zero`).
     """
-    from labc.simulate.stops import _extrapolated
-
     h, step, step_new = _step_length(history, i), history[5], history[6]
     t = _step_start(history, i)
     name = loop.controller.singularity.denominator
@@ -794,7 +786,7 @@ def _stopped_by_zero_ahead(loop, predicted, next_zero, seen, i, status, stop_tim
     else:
         slope = (d1 - d0) / h
     if predicted is None:
-        ahead = _extrapolated(t + h, d1, slope, t_end)
+        ahead = extrapolated_zero(t + h, d1, slope, t_end)
         if ahead is None:
             return False
     else:

@@ -205,7 +205,7 @@ class StopRules:
             D, N = _signal(step, info.denominator), _signal(step, info.numerator)
             D_old = _signal(self.evaluate(t_old, y_old), info.denominator)
             slope = (D - D_old) / (t_new - t_old) if t_new > t_old else 0.0
-            z = self.zero_near(t_new, D, slope) if self.predicted else _extrapolated(t_new, D, slope, self.t1)
+            z = self.zero_near(t_new, D, slope) if self.predicted else extrapolated_zero(t_new, D, slope, self.t1)
             if z is not None:
                 zj = judge_ahead(self.loop, z, (t_old, y_old), (t_new, y_new), self.rtol, self.atol)
                 if may_stop_run(zj, self.bounded):
@@ -283,10 +283,10 @@ def _scan_step(loop: ClosedLoop, sol, t_old: float, t_new: float, name: str) -> 
     return [z for z in find_zeros(s, values, noise, value) if t_old < z.time <= t_new]
 
 
-def _extrapolated(t: float, D: float, slope: float, end: float) -> Zero | None:
+def extrapolated_zero(t: float, D: float, slope: float, end: float) -> Zero | None:
     """A zero of the denominator just ahead, by linear extrapolation (controllers without a prediction).
 
-    None past ``end``, the end of the run: a state that runs away while the denominator merely falls
+    Shared by single runs and both batch engines (``labc.simulate.batch._stopped_by_zero_ahead``). None past ``end``, the end of the run: a state that runs away while the denominator merely falls
     is no approach to a zero that the run would never reach.
     """
     if slope == 0 or not np.isfinite(slope) or D * slope >= 0:
